@@ -1,0 +1,46 @@
+# md4all — run `make help` for the targets.
+.DEFAULT_GOAL := help
+SHELL := /bin/bash
+
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.md4all-installed
+TORCH_SPEC ?= torch==2.13.0
+DEMO_DIR ?= outputs/demo/$(shell date +%Y-%m-%d_%H-%M-%S)
+PYTEST_ARGS ?=
+
+.PHONY: help install demo test test-slow lint bench clean-venv
+
+help: ## Show this help.
+	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z0-9_-]+:.*## / {printf "  \033[36m%-12s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+install: $(STAMP) ## Create .venv/ and install md4all editable with the dev extra (idempotent).
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	@# torch first: the pinned CPU wheel (override TORCH_SPEC for a CUDA build).
+	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install --quiet "$(TORCH_SPEC)"
+	$(PY) -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+demo: install ## Generate the synthetic world, train the baseline (<=15 min on 2 cores), evaluate per condition.
+	$(PY) -m md4all.train method=baseline dataset=synthetic hydra.run.dir=$(DEMO_DIR)/train
+	$(PY) -m md4all.evaluate checkpoint=$(DEMO_DIR)/train dataset=synthetic split=val \
+		reference_constant=true hydra.run.dir=$(DEMO_DIR)/evaluate
+
+test: install ## Run the test suite (fast tests; < 15 min on 2 cores).
+	OMP_NUM_THREADS=2 $(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-slow: install ## Run the slow tests too.
+	$(PY) -m pytest -q -m "slow or not slow" $(PYTEST_ARGS)
+
+lint: install ## Lint with ruff.
+	$(PY) -m ruff check src tests
+
+bench: install ## Training-step and inference benchmark at 576x320 (python -m md4all.bench).
+	$(PY) -m md4all.bench
+
+clean-venv: ## Remove .venv/ (data and outputs are kept).
+	rm -rf $(VENV)

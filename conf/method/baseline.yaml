@@ -1,0 +1,30 @@
+# md4all's baseline: Monodepth2 losses + weak velocity supervision (metric scale), spec §8–§9.
+_target_: md4all.methods.self_supervised.SelfSupervised
+loss:
+  _target_: md4all.losses.self_supervised.SelfSupervisedLoss
+  photometric_weight: 1.0
+  smoothness_weight: 1.0e-3
+  velocity_weight: 0.02
+  ssim_weight: 0.85
+  automask: true
+  identity_tiebreak: false
+  smoothness_scale_weighting: true
+  upsample_mode: nearest
+  padding_mode: zeros
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 2.0e-4
+  weight_decay: 0.0
+scheduler:
+  _target_: torch.optim.lr_scheduler.StepLR
+  _partial_: true
+  step_size: 5
+  gamma: 0.5
+scheduler_interval: epoch
+flip_probability: 0.5
+# Evaluation: metric depth (velocity gives scale); the median-scaled numbers are logged too.
+eval_min_depth: ${dataset.eval.min_depth}
+eval_max_depth: ${dataset.eval.max_depth}
+monitor: val/day-clear/abs_rel
+sample_images_per_condition: 2

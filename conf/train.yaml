@@ -1,0 +1,19 @@
+# Primary training config: python -m md4all.train method=baseline dataset=synthetic
+defaults:
+  - _self_
+  - paths: default
+  - model: resnet18
+  - method: baseline
+  - dataset: synthetic
+  - trainer: default
+  - logger: csv
+  - callbacks: default
+  - hydra: default
+  - optional local: default
+
+task_name: train
+seed: 42
+# Resume training from a Lightning checkpoint (e.g. outputs/.../checkpoints/last.ckpt).
+ckpt_path: null
+# Evaluate the best checkpoint on the test split after training.
+test_after_fit: false

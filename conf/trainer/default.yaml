@@ -1,0 +1,17 @@
+# Every key reaches lightning.Trainer (python -m md4all.train trainer.max_steps=2).
+_target_: lightning.Trainer
+accelerator: auto
+devices: 1
+precision: 32-true
+max_epochs: 20
+max_steps: -1
+check_val_every_n_epoch: 1
+val_check_interval: null
+log_every_n_steps: 10
+gradient_clip_val: null
+accumulate_grad_batches: 1
+deterministic: false
+benchmark: true
+num_sanity_val_steps: 0
+enable_progress_bar: true
+default_root_dir: ${paths.run_dir}

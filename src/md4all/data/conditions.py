@@ -1,0 +1,31 @@
+"""Condition names and how evaluation groups frames by condition."""
+
+from __future__ import annotations
+
+DAY_CLEAR = "day-clear"
+DAY_RAIN = "day-rain"
+NIGHT_CLEAR = "night-clear"
+NIGHT_RAIN = "night-rain"
+FRAME_CONDITIONS = (DAY_CLEAR, DAY_RAIN, NIGHT_CLEAR, NIGHT_RAIN)
+
+# Evaluation groups: name -> substring a frame's condition must contain ("" matches all).
+EVAL_GROUPS: dict[str, str] = {
+    "day-clear": DAY_CLEAR,
+    "night": "night",
+    "day-rain": DAY_RAIN,
+    "night-rain": NIGHT_RAIN,
+    "all": "",
+}
+
+
+def condition_from_description(description: str) -> str:
+    """nuScenes rule (spec §2.3): ``night`` / ``day`` then ``-rain`` / ``-clear`` from the text."""
+    text = description.lower()
+    time = "night" if "night" in text else "day"
+    weather = "rain" if "rain" in text else "clear"
+    return f"{time}-{weather}"
+
+
+def groups_of(condition: str) -> list[str]:
+    """The evaluation groups a frame of ``condition`` belongs to, e.g. night-rain -> 3 groups."""
+    return [name for name, sub in EVAL_GROUPS.items() if sub in condition]

@@ -1,0 +1,121 @@
+"""The one LightningDataModule every md4all method trains and evaluates with."""
+
+from __future__ import annotations
+
+import functools
+import logging
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import lightning as L
+import torch
+from torch.utils.data import ConcatDataset, DataLoader, Dataset
+from typing_extensions import override
+
+from md4all.data.transforms import ColorJitter, SampleTransform
+
+log = logging.getLogger(__name__)
+
+DatasetFactory = Callable[..., Dataset]
+
+
+def split_reader(reader: DatasetFactory, **split_kwargs: Any) -> DatasetFactory:
+    """Bind one split's arguments (``split``, ``conditions`` ...) to a dataset reader factory.
+
+    Configs define the reader once (root, cache, quirk switches) and each split as
+    ``split_reader(reader, split=..., ...)``; the DataModule adds ``transform=...``.
+    """
+    return functools.partial(reader, **split_kwargs)
+
+
+class DepthDataModule(L.LightningDataModule):
+    """Builds train / val / test datasets from reader factories and serves batches.
+
+    Args:
+        train, val, test: factories ``f(transform=...) -> Dataset`` (``None``: split unused).
+        height, width: network input size.
+        batch_size: training batch size; ``eval_batch_size`` for val/test.
+        num_workers: DataLoader worker processes.
+        repeat: the training set is concatenated this many times per epoch (authors: 2).
+        color_jitter: keyword arguments of :class:`ColorJitter` (``None``: no jitter).
+        prepare: called once in :meth:`prepare_data` (e.g. generate the synthetic world).
+        pin_memory: pin host memory when a GPU is used.
+    """
+
+    def __init__(
+        self,
+        train: DatasetFactory | None,
+        val: DatasetFactory | None,
+        test: DatasetFactory | None,
+        height: int,
+        width: int,
+        batch_size: int = 16,
+        eval_batch_size: int = 16,
+        num_workers: int = 4,
+        repeat: int = 1,
+        color_jitter: Mapping[str, Any] | None = None,
+        prepare: Callable[[], Any] | None = None,
+        pin_memory: bool = True,
+    ) -> None:
+        super().__init__()
+        if height % 32 or width % 32:
+            raise ValueError(f"dataset height/width must be multiples of 32, got {height}x{width}")
+        self.factories = {"train": train, "val": val, "test": test}
+        self.height, self.width = height, width
+        self.batch_size, self.eval_batch_size = batch_size, eval_batch_size
+        self.num_workers, self.repeat = num_workers, repeat
+        self.color_jitter = ColorJitter(**color_jitter) if color_jitter else None
+        self.prepare = prepare
+        self.pin_memory = pin_memory
+        self.datasets: dict[str, Dataset] = {}
+
+    @override
+    def prepare_data(self) -> None:
+        if self.prepare is not None:
+            self.prepare()
+
+    def dataset(self, split: str) -> Dataset:
+        """The dataset of ``split`` (built on first use)."""
+        if split not in self.datasets:
+            factory = self.factories.get(split)
+            if factory is None:
+                raise ValueError(f"this dataset config defines no '{split}' split")
+            jitter = self.color_jitter if split == "train" else None
+            transform = SampleTransform(self.height, self.width, color_jitter=jitter)
+            self.datasets[split] = factory(transform=transform)
+            log.info("%s split: %d samples", split, len(self.datasets[split]))
+        return self.datasets[split]
+
+    @override
+    def setup(self, stage: str) -> None:
+        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",),
+                  "predict": ("test",)}[stage]
+        for split in splits:
+            if self.factories.get(split) is not None:
+                self.dataset(split)
+
+    def _loader(self, dataset: Dataset, batch_size: int, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=batch_size,
+            shuffle=shuffle,
+            drop_last=shuffle and len(dataset) > batch_size,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory and torch.cuda.is_available(),
+            persistent_workers=self.num_workers > 0,
+        )
+
+    @override
+    def train_dataloader(self) -> DataLoader:
+        dataset = self.dataset("train")
+        if self.repeat > 1:
+            dataset = ConcatDataset([dataset] * self.repeat)
+        return self._loader(dataset, self.batch_size, shuffle=True)
+
+    @override
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.dataset("val"), self.eval_batch_size, shuffle=False)
+
+    @override
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.dataset("test"), self.eval_batch_size, shuffle=False)

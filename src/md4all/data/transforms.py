@@ -1,0 +1,158 @@
+"""Per-sample transforms: raw reader item -> the batch contract of :mod:`md4all.data.keys`.
+
+A reader returns numpy images at their original resolution (``IMAGE``: ``{fid: uint8 [H,W,3]}``)
+and ``K`` at that resolution. :class:`SampleTransform` resizes the frames to the network size,
+scales ``K`` to match, converts to tensors and builds the depth-net and pose-net inputs with one
+colour jitter per sample (spec §4, §5.1, §5.2). The clean ``IMAGE`` frames are never augmented.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import kornia
+import numpy as np
+import torch
+from torch import Tensor
+
+from md4all.data import keys
+
+
+def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Resize an ``[H,W,3]`` uint8 image; area interpolation when shrinking (anti-aliased)."""
+    if image.shape[:2] == (height, width):
+        return image
+    shrinking = height < image.shape[0] or width < image.shape[1]
+    interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
+    return cv2.resize(image, (width, height), interpolation=interpolation)
+
+
+def scale_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """Scale a ``[4,4]`` (or ``[3,3]``) intrinsic matrix: row 0 by ``sx``, row 1 by ``sy``.
+
+    This is the authors' rule (spec §2.7, no half-pixel correction): with pixel centres at
+    integer coordinates it is exact for a resize that maps the image borders onto each other
+    only up to half a pixel, which is what every md4all checkpoint was trained with.
+    """
+    scaled = np.array(K, dtype=np.float64, copy=True)
+    scaled[0, :3] *= sx
+    scaled[1, :3] *= sy
+    return scaled
+
+
+def to_tensor_image(image: np.ndarray) -> Tensor:
+    """``[H,W,3]`` uint8 -> ``[3,H,W]`` float32 in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float().div_(255.0)
+
+
+def _gray(image: Tensor) -> Tensor:
+    """ITU-R 601 luma of ``[3,H,W]`` -> ``[1,H,W]``."""
+    r, g, b = image.unbind(0)
+    return (0.299 * r + 0.587 * g + 0.114 * b).unsqueeze(0)
+
+
+@dataclass(frozen=True)
+class JitterFactors:
+    """One colour-jitter draw: multiplicative brightness/contrast/saturation, hue shift in turns."""
+
+    brightness: float = 1.0
+    contrast: float = 1.0
+    saturation: float = 1.0
+    hue: float = 0.0
+
+
+def apply_color_jitter(image: Tensor, f: JitterFactors) -> Tensor:
+    """Brightness -> contrast -> saturation -> hue, torchvision's maths, on ``[3,H,W]`` in [0,1]."""
+    out = (image * f.brightness).clamp(0.0, 1.0)
+    out = (f.contrast * out + (1.0 - f.contrast) * _gray(out).mean()).clamp(0.0, 1.0)
+    out = (f.saturation * out + (1.0 - f.saturation) * _gray(out)).clamp(0.0, 1.0)
+    if f.hue != 0.0:
+        hsv = kornia.color.rgb_to_hsv(out.unsqueeze(0))
+        hue = torch.remainder(hsv[:, :1] + 2.0 * math.pi * f.hue, 2.0 * math.pi)
+        out = kornia.color.hsv_to_rgb(torch.cat([hue, hsv[:, 1:]], dim=1))[0].clamp(0.0, 1.0)
+    return out
+
+
+class ColorJitter:
+    """Draws :class:`JitterFactors` uniformly from the configured ranges (spec §5.2).
+
+    Args:
+        probability: chance that a sample is jittered at all (the authors: 1.0).
+        brightness, contrast, saturation: ``(low, high)`` multiplicative ranges.
+        hue: ``(low, high)`` hue shift as a fraction of the colour circle, within [-0.5, 0.5].
+    """
+
+    def __init__(
+        self,
+        probability: float = 1.0,
+        brightness: Sequence[float] = (0.8, 1.2),
+        contrast: Sequence[float] = (0.8, 1.2),
+        saturation: Sequence[float] = (0.8, 1.2),
+        hue: Sequence[float] = (-0.05, 0.05),
+    ) -> None:
+        for name, value in (("brightness", brightness), ("contrast", contrast),
+                            ("saturation", saturation), ("hue", hue)):
+            if len(value) != 2 or value[0] > value[1]:
+                raise ValueError(f"color_jitter.{name} must be [low, high], got {list(value)}")
+        if not -0.5 <= hue[0] <= hue[1] <= 0.5:
+            raise ValueError(f"color_jitter.hue must lie in [-0.5, 0.5], got {list(hue)}")
+        self.probability = probability
+        self.ranges = (tuple(brightness), tuple(contrast), tuple(saturation), tuple(hue))
+
+    def draw(self, generator: torch.Generator | None = None) -> JitterFactors:
+        """One set of factors (identity with probability ``1 - probability``)."""
+        u = torch.rand(5, generator=generator).tolist()
+        if u[0] >= self.probability:
+            return JitterFactors()
+        values = [lo + (hi - lo) * r for (lo, hi), r in zip(self.ranges, u[1:], strict=True)]
+        return JitterFactors(*values)
+
+
+class SampleTransform:
+    """Raw reader item -> batch-contract sample at ``height x width`` (see :mod:`keys`).
+
+    Args:
+        height, width: network input size.
+        color_jitter: augmentation of the depth and pose inputs (``None``: no augmentation,
+            as for evaluation).
+    """
+
+    def __init__(self, height: int, width: int, color_jitter: ColorJitter | None = None) -> None:
+        self.height = height
+        self.width = width
+        self.color_jitter = color_jitter
+
+    def __call__(self, item: dict) -> dict:
+        frames = item[keys.IMAGE]
+        h0, w0 = frames[0].shape[:2]
+        images = {
+            fid: to_tensor_image(resize_image(img, self.height, self.width))
+            for fid, img in frames.items()
+        }
+        K = scale_intrinsics(item[keys.K], self.width / w0, self.height / h0)
+        factors = self.color_jitter.draw() if self.color_jitter is not None else JitterFactors()
+        augmented = {fid: apply_color_jitter(img, factors) for fid, img in images.items()}
+        condition = item[keys.CONDITION]
+        sample = {
+            keys.IMAGE: images,
+            keys.IMAGE_POSE: augmented,
+            keys.IMAGE_INPUT: augmented[0],
+            keys.CONDITION: condition,
+            keys.INPUT_CONDITION: condition,
+            keys.IS_TRANSLATED: torch.tensor(False),
+            keys.K: torch.from_numpy(K).float(),
+            keys.INV_K: torch.from_numpy(np.linalg.inv(K)).float(),
+            keys.SAMPLE_ID: item[keys.SAMPLE_ID],
+        }
+        if keys.POSE_GT in item:
+            sample[keys.POSE_GT] = {
+                fid: torch.as_tensor(np.asarray(T), dtype=torch.float32)
+                for fid, T in item[keys.POSE_GT].items()
+            }
+        if keys.DEPTH_GT in item:
+            sample[keys.DEPTH_GT] = torch.as_tensor(np.asarray(item[keys.DEPTH_GT]),
+                                                    dtype=torch.float32)
+        return sample

@@ -1,0 +1,68 @@
+"""Disparity/depth conversion and view synthesis by inverse warping."""
+
+from __future__ import annotations
+
+import torch.nn.functional as F
+from torch import Tensor
+
+from md4all.geometry.camera import backproject, project
+
+
+def disp_to_depth(disp: Tensor, min_depth: float, max_depth: float) -> tuple[Tensor, Tensor]:
+    """Map a sigmoid output in [0, 1] to (scaled disparity, depth), Monodepth2's rule (spec §6.1).
+
+    ``scaled = 1/max_depth + (1/min_depth - 1/max_depth) * disp`` and ``depth = 1 / scaled``,
+    so ``disp = 0`` gives ``max_depth`` and ``disp = 1`` gives ``min_depth``.
+
+    Args:
+        disp: sigmoid output, any shape (typically ``[B,1,H,W]``).
+        min_depth: smallest representable depth in metres (> 0).
+        max_depth: largest representable depth in metres (> min_depth).
+    """
+    if not 0 < min_depth < max_depth:
+        raise ValueError(f"need 0 < min_depth < max_depth, got {min_depth} and {max_depth}")
+    min_disp = 1.0 / max_depth
+    max_disp = 1.0 / min_depth
+    scaled_disp = min_disp + (max_disp - min_disp) * disp
+    return scaled_disp, 1.0 / scaled_disp
+
+
+def warp_image(
+    image: Tensor,
+    depth: Tensor,
+    T: Tensor,
+    K: Tensor,
+    inv_K: Tensor,
+    padding_mode: str = "zeros",
+) -> Tensor:
+    """Synthesise the key view from a reference image by inverse warping (spec §7).
+
+    Every key pixel is back-projected with its depth, moved into the reference camera by ``T``
+    (key-camera -> reference-camera coordinates), projected with ``K`` and the reference image
+    is sampled there bilinearly with ``align_corners=True``.
+
+    Args:
+        image: ``[B,C,H,W]`` reference image.
+        depth: ``[B,1,H,W]`` depth of the key view, in metres.
+        T: ``[B,4,4]`` pose key -> reference.
+        K: ``[B,4,4]`` intrinsics at this resolution (shared by both views).
+        inv_K: ``[B,4,4]`` inverse of ``K``.
+        padding_mode: ``grid_sample`` padding for pixels that leave the reference image
+            (``"zeros"``, ``"border"`` or ``"reflection"``).
+
+    Returns:
+        ``[B,C,H,W]`` the reference image resampled onto the key view.
+    """
+    if image.dim() != 4 or depth.dim() != 4 or image.shape[-2:] != depth.shape[-2:]:
+        raise ValueError(
+            f"image [B,C,H,W] and depth [B,1,H,W] must share H and W, "
+            f"got {list(image.shape)} and {list(depth.shape)}"
+        )
+    if image.shape[0] != depth.shape[0]:
+        raise ValueError(f"image and depth batch sizes differ: {image.shape[0]} vs {depth.shape[0]}")
+    height, width = image.shape[-2:]
+    points = backproject(depth, inv_K)
+    grid = project(points, K, T, height, width)
+    return F.grid_sample(
+        image, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True
+    )

@@ -1,0 +1,68 @@
+"""Build a method's LightningModule from (model, method) configs, and rebuild it from a checkpoint."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+
+def _plain(config: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(config, DictConfig):
+        return OmegaConf.to_container(config, resolve=True)  # type: ignore[return-value]
+    return copy.deepcopy(dict(config))
+
+
+def build_module(model: DictConfig | Mapping[str, Any], method: DictConfig | Mapping[str, Any],
+                 **method_overrides: Any) -> L.LightningModule:
+    """Instantiate the networks of ``model`` and the LightningModule of ``method``.
+
+    The resolved configs are stored in the module's hyper-parameters (``build_config``) so a
+    checkpoint alone is enough to rebuild it (:func:`load_module`).
+    """
+    model_cfg, method_cfg = _plain(model), _plain(method)
+    method_cfg.update(method_overrides)
+    return instantiate(
+        method_cfg,
+        depth_net=instantiate(model_cfg["depth_net"]),
+        pose_net=instantiate(model_cfg["pose_net"]),
+        build_config={"model": model_cfg, "method": method_cfg},
+        _recursive_=True,
+    )
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Load a checkpoint file safely (no pickled code is executed)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # noqa: BLE001 - re-raised with the file named
+        raise ValueError(f"{path} is not a loadable md4all checkpoint: {error}") from error
+
+
+def load_module(path: str | Path, **method_overrides: Any) -> L.LightningModule:
+    """Rebuild the LightningModule stored in a checkpoint written by ``md4all.train``.
+
+    ImageNet initialisation is skipped (the checkpoint holds the trained weights).
+    """
+    checkpoint = read_checkpoint(path)
+    build = checkpoint.get("hyper_parameters", {}).get("build_config")
+    if build is None:
+        raise ValueError(
+            f"{path} has no md4all build_config in its hyper_parameters: was it written by "
+            "md4all.train? (authors' checkpoints: convert them first)"
+        )
+    model_cfg = copy.deepcopy(build["model"])
+    for net in ("depth_net", "pose_net"):
+        model_cfg[net]["encoder"]["weights"] = None
+    module = build_module(model_cfg, build["method"], **method_overrides)
+    module.load_state_dict(checkpoint["state_dict"], strict=True)
+    return module

@@ -1,0 +1,208 @@
+"""Self-supervised depth: md4all's baseline (Monodepth2 + velocity), Monodepth2 itself, and AD."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.utilities import rank_zero_only
+from torch import Tensor, nn
+from typing_extensions import override
+
+from md4all.data import keys
+from md4all.eval.metrics import DepthMetrics
+from md4all.losses.self_supervised import SelfSupervisedLoss
+from md4all.models.depth_net import DepthNet
+from md4all.models.pose import PoseNet
+from md4all.viz.colormap import colorize_disparity, colorize_sparse_depth
+from md4all.viz.figures import save_depth_grid
+
+log = logging.getLogger(__name__)
+
+OptimizerFactory = Callable[..., torch.optim.Optimizer]
+SchedulerFactory = Callable[..., torch.optim.lr_scheduler.LRScheduler]
+
+
+def flip_horizontally(x: Tensor) -> Tensor:
+    """Mirror ``[B,C,H,W]`` left-right."""
+    return torch.flip(x, dims=[-1])
+
+
+class DepthEvaluation:
+    """Depth metrics on val/test batches plus a few sample pictures per condition.
+
+    Mixed into every md4all LightningModule; it needs ``self.depth_net`` (the network evaluated)
+    and the ``val_metrics`` / ``test_metrics`` :class:`DepthMetrics` attributes.
+    """
+
+    depth_net: DepthNet
+    sample_images_per_condition: int
+
+    def evaluate_batch(self, batch: Mapping[str, Any], metrics: DepthMetrics) -> Tensor:
+        """Update ``metrics`` with the scale-0 depth of the clean key frames -> ``[B,1,H,W]``."""
+        image = batch[keys.IMAGE][0]
+        conditions = list(batch[keys.CONDITION])
+        disp = self.depth_net(image, conditions)[0]
+        metrics.update(1.0 / disp, batch[keys.DEPTH_GT], conditions)
+        self._collect_samples(image, disp, batch[keys.DEPTH_GT], conditions)
+        return disp
+
+    def _collect_samples(self, image: Tensor, disp: Tensor, gt: Tensor,
+                         conditions: Sequence[str]) -> None:
+        store = self.__dict__.setdefault("_samples", {})
+        for i, condition in enumerate(conditions):
+            rows = store.setdefault(condition, [])
+            if len(rows) < self.sample_images_per_condition:
+                rgb = (image[i].permute(1, 2, 0).clamp(0, 1) * 255).byte().cpu().numpy()
+                rows.append((rgb, disp[i, 0].float().cpu().numpy(), gt[i, 0].cpu().numpy()))
+
+    def finish_evaluation(self, metrics: DepthMetrics, stage: str) -> dict[str, float]:
+        """Compute, log as ``{stage}/{group}/{metric}``, reset, write the sample grid."""
+        values = metrics.compute()
+        metrics.reset()
+        self.log_dict({f"{stage}/{k}": float(v) for k, v in values.items()}, sync_dist=False)
+        self._write_samples(stage)
+        return values
+
+    @rank_zero_only
+    def _write_samples(self, stage: str) -> None:
+        samples = self.__dict__.pop("_samples", {})
+        trainer = getattr(self, "_trainer", None)
+        if not samples or trainer is None:
+            return
+        rows, labels = [], []
+        for condition in sorted(samples):
+            for rgb, disp, gt in samples[condition]:
+                max_depth = float(self.eval_max_depth)
+                rows.append([rgb, colorize_disparity(disp), colorize_sparse_depth(gt, max_depth)])
+                labels.append(condition)
+        out = Path(trainer.default_root_dir) / "samples" / f"{stage}_step{trainer.global_step:06d}.png"
+        if out.exists():
+            return
+        save_depth_grid(out, rows, row_labels=labels, col_labels=["input", "prediction", "LiDAR GT"])
+
+
+class SelfSupervised(DepthEvaluation, L.LightningModule):
+    """Monodepth2-style training of a depth and a pose network (spec §8, §9).
+
+    ``method=baseline`` (velocity weight 0.02, metric scale), ``method=md2`` (no velocity,
+    median-scaled evaluation); md4all-AD is this module fed translated depth inputs.
+
+    Args:
+        depth_net: the network that is trained and deployed.
+        pose_net: relative pose key -> reference frame.
+        loss: photometric + smoothness + velocity terms.
+        optimizer: ``f(params) -> Optimizer`` (Hydra ``_partial_``); depth and pose get one group each.
+        scheduler: ``f(optimizer) -> LRScheduler`` or ``None``.
+        scheduler_interval: ``epoch`` (authors) or ``step``.
+        flip_probability: chance that a whole batch's depth input is mirrored (spec §5.5).
+        eval_min_depth, eval_max_depth: GT validity range of the metrics.
+        monitor: the metric the best checkpoint is chosen by (kept for the record).
+        sample_images_per_condition: pictures per condition written after each evaluation.
+        build_config: the model/method config, stored in checkpoints so evaluation can rebuild
+            the networks without the training command.
+    """
+
+    def __init__(
+        self,
+        depth_net: DepthNet,
+        pose_net: PoseNet,
+        loss: SelfSupervisedLoss,
+        optimizer: OptimizerFactory,
+        scheduler: SchedulerFactory | None = None,
+        scheduler_interval: str = "epoch",
+        flip_probability: float = 0.5,
+        eval_min_depth: float = 0.1,
+        eval_max_depth: float = 80.0,
+        monitor: str = "val/day-clear/abs_rel",
+        sample_images_per_condition: int = 2,
+        build_config: dict | None = None,
+    ) -> None:
+        super().__init__()
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}")
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"])
+        self.depth_net = depth_net
+        self.pose_net = pose_net
+        self.loss = loss
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.scheduler_interval = scheduler_interval
+        self.flip_probability = flip_probability
+        self.eval_max_depth = eval_max_depth
+        self.sample_images_per_condition = sample_images_per_condition
+        self.val_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
+        self.test_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
+        self.test_results: dict[str, float] = {}
+
+    def predict_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
+        """Depth-net disparities of the (possibly flipped) depth input, per scale ``[B,1,h,w]``."""
+        image = batch[keys.IMAGE_INPUT]
+        conditions = list(batch[keys.INPUT_CONDITION])
+        flip = self.training and bool(torch.rand(()) < self.flip_probability)
+        if not flip:
+            return self.depth_net(image, conditions)
+        return [flip_horizontally(d) for d in self.depth_net(flip_horizontally(image), conditions)]
+
+    def predict_poses(self, batch: Mapping[str, Any]) -> dict[int, Tensor]:
+        """Key -> reference camera pose ``[B,4,4]`` for every context frame of the batch."""
+        frames = batch[keys.IMAGE_POSE]
+        conditions = list(batch[keys.CONDITION])
+        return {fid: self.pose_net(frames[0], frames[fid], conditions) for fid in frames if fid != 0}
+
+    def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        """All loss terms of one batch; ``"loss"`` is the total that is optimised."""
+        return self.loss(
+            images=batch[keys.IMAGE],
+            disps=self.predict_disparities(batch),
+            poses=self.predict_poses(batch),
+            K=batch[keys.K],
+            inv_K=batch[keys.INV_K],
+            pose_gt=batch.get(keys.POSE_GT),
+        )
+
+    @override
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        losses = self.training_losses(batch)
+        batch_size = batch[keys.IMAGE_INPUT].shape[0]
+        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
+        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
+                      batch_size=batch_size)
+        return losses["loss"]
+
+    @override
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self.evaluate_batch(batch, self.val_metrics)
+
+    @override
+    def on_validation_epoch_end(self) -> None:
+        self.finish_evaluation(self.val_metrics, "val")
+
+    @override
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self.evaluate_batch(batch, self.test_metrics)
+
+    @override
+    def on_test_epoch_end(self) -> None:
+        self.test_results = self.finish_evaluation(self.test_metrics, "test")
+
+    def trainable_parameter_groups(self) -> list[dict[str, Any]]:
+        """One optimiser group per network (spec §9: depth and pose, same lr)."""
+        return [{"params": self.depth_net.parameters()}, {"params": self.pose_net.parameters()}]
+
+    @override
+    def configure_optimizers(self) -> Any:
+        optimizer = self.optimizer_factory(self.trainable_parameter_groups())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        return {"optimizer": optimizer,
+                "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
+
+    def networks(self) -> dict[str, nn.Module]:
+        """The networks a checkpoint holds, by attribute name."""
+        return {"depth_net": self.depth_net, "pose_net": self.pose_net}
