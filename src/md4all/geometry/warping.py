@@ -59,7 +59,9 @@ def warp_image(
             f"got {list(image.shape)} and {list(depth.shape)}"
         )
     if image.shape[0] != depth.shape[0]:
-        raise ValueError(f"image and depth batch sizes differ: {image.shape[0]} vs {depth.shape[0]}")
+        raise ValueError(
+            f"image and depth batch sizes differ: {image.shape[0]} vs {depth.shape[0]}"
+        )
     height, width = image.shape[-2:]
     points = backproject(depth, inv_K)
     grid = project(points, K, T, height, width)

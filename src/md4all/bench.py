@@ -1,0 +1,128 @@
+"""Benchmark: ``python -m md4all.bench [--height 320 --width 576 --batch 1]``.
+
+Prints, for the baseline (ResNet-18 depth + pose, Monodepth2 losses + velocity) in fp32:
+seconds per training step (forward + backward + optimiser), depth-net inference latency, the
+FLOPs of each (convolutions and matmuls, counted by ``torch.utils.flop_counter``) and the
+achieved fraction of a large-matmul GFLOP/s peak measured in the same run. Timings on shared
+machines are noisy: compare the fractions, measured side by side, not absolute seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+from hydra import compose, initialize_config_dir
+from torch.utils.flop_counter import FlopCounterMode
+
+from md4all.config import conf_dir
+from md4all.data import keys
+from md4all.methods.build import build_module
+
+
+def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
+    """Median wall time of ``fn`` over ``repeats`` runs after ``warmup`` runs."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def matmul_peak_gflops(n: int = 2048, repeats: int = 5) -> float:
+    """Achieved fp32 GFLOP/s of an ``n x n`` matmul: the machine's practical peak."""
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    seconds = median_seconds(lambda: a @ b, repeats)
+    return 2 * n**3 / seconds / 1e9
+
+
+def count_flops(fn: Callable[[], object]) -> int:
+    """FLOPs of one call of ``fn`` (convolutions, matmuls and their backward passes)."""
+    counter = FlopCounterMode(display=False)
+    with counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def synthetic_batch(batch: int, height: int, width: int) -> dict:
+    """A random batch in the batch contract (3 frames, K, pose GT)."""
+    K = torch.eye(4)
+    K[0, 0], K[1, 1], K[0, 2], K[1, 2] = 0.8 * width, 1.6 * height, width / 2, height / 2
+    frames = {fid: torch.rand(batch, 3, height, width) for fid in (0, -1, 1)}
+    pose = torch.eye(4).repeat(batch, 1, 1)
+    pose[:, 2, 3] = 0.8
+    return {
+        keys.IMAGE: frames,
+        keys.IMAGE_POSE: frames,
+        keys.IMAGE_INPUT: frames[0],
+        keys.CONDITION: ["day-clear"] * batch,
+        keys.INPUT_CONDITION: ["day-clear"] * batch,
+        keys.K: K.repeat(batch, 1, 1),
+        keys.INV_K: torch.linalg.inv(K).repeat(batch, 1, 1),
+        keys.POSE_GT: {-1: pose, 1: pose},
+    }
+
+
+def run(height: int, width: int, batch: int, repeats: int, overrides: list[str]) -> str:
+    """Measure everything; returns a Markdown table."""
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
+                                          "paths.run_dir=.", *overrides])
+    module = build_module(cfg.model, cfg.method)
+    module.train()
+    optimizer = module.configure_optimizers()
+    optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
+    data = synthetic_batch(batch, height, width)
+
+    def train_step() -> None:
+        optimizer.zero_grad(set_to_none=True)
+        module.training_losses(data)["loss"].backward()
+        optimizer.step()
+
+    depth_net = module.depth_net.eval()
+    image, conditions = data[keys.IMAGE_INPUT], data[keys.CONDITION]
+
+    @torch.inference_mode()
+    def infer() -> None:
+        depth_net(image, conditions)
+
+    peak = matmul_peak_gflops()
+    rows = []
+    for name, fn in (("training step", train_step), ("depth inference", infer)):
+        if name == "training step":
+            module.train()
+        flops = count_flops(fn)
+        seconds = median_seconds(fn, repeats)
+        gflops = flops / seconds / 1e9
+        rows.append(f"| {name} | {seconds * 1e3:.1f} ms | {flops / 1e9:.2f} | {gflops:.1f} | "
+                    f"{100 * gflops / peak:.0f} % |")
+        depth_net.eval()
+    header = [
+        f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads, "
+        f"matmul peak {peak:.1f} GFLOP/s",
+        "",
+        "| what | time | GFLOP | GFLOP/s | of matmul peak |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    return "\n".join(header + rows)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--height", type=int, default=320)
+    parser.add_argument("--width", type=int, default=576)
+    parser.add_argument("--batch", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
+    args = parser.parse_args(argv)
+    print(run(args.height, args.width, args.batch, args.repeats, args.overrides))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,246 @@
+"""Depth metrics (spec §10): per-image errors, median scaling, flip fusion, per-condition means.
+
+All per-image maths runs in float64. Aggregation is the per-image mean (sum of per-image metrics
+divided by the number of images), not pixel pooling, as in the authors' evaluator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torchmetrics import Metric
+
+from md4all.data.conditions import EVAL_GROUPS
+
+METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+MEDIAN_SUFFIX = "_med"
+
+
+def _check_same_shape(pred: Tensor, gt: Tensor) -> None:
+    if pred.shape != gt.shape:
+        raise ValueError(
+            f"pred and gt must have the same shape, got pred {tuple(pred.shape)} "
+            f"and gt {tuple(gt.shape)}"
+        )
+
+
+def valid_mask(gt: Tensor, min_depth: float = 0.1, max_depth: float = 80.0) -> Tensor:
+    """Pixels with usable ground truth: ``(gt > min_depth) & (gt < max_depth)``, same shape."""
+    return (gt > min_depth) & (gt < max_depth)
+
+
+def compute_depth_metrics(
+    pred: Tensor, gt: Tensor, min_depth: float = 0.1, max_depth: float = 80.0
+) -> dict[str, float]:
+    """The seven standard depth metrics of one image over its valid GT pixels.
+
+    Args:
+        pred: predicted depth in metres, ``[H,W]``.
+        gt: ground-truth depth, ``[H,W]``; pixels outside ``(min_depth, max_depth)`` are ignored
+            (0 marks "no LiDAR point").
+        min_depth, max_depth: valid GT range; the prediction is clamped to it.
+
+    Returns:
+        ``{name: value}`` for :data:`METRIC_NAMES`; a1..a3 are fractions in [0, 1].
+
+    Raises:
+        ValueError: shapes differ or the image has no valid GT pixel.
+
+    Example:
+        >>> gt = torch.tensor([[2.0, 4.0]])
+        >>> compute_depth_metrics(2 * gt, gt)["abs_rel"]
+        1.0
+    """
+    _check_same_shape(pred, gt)
+    mask = valid_mask(gt, min_depth, max_depth)
+    if not bool(mask.any()):
+        raise ValueError(f"no valid ground-truth pixel in ({min_depth}, {max_depth})")
+    g = gt[mask].to(torch.float64)
+    p = pred[mask].to(torch.float64).clamp(min_depth, max_depth)
+
+    diff = g - p
+    ratio = torch.maximum(g / p, p / g)
+    values = {
+        "abs_rel": (diff.abs() / g).mean(),
+        "sq_rel": (diff**2 / g).mean(),
+        "rmse": (diff**2).mean().sqrt(),
+        "rmse_log": ((g.log() - p.log()) ** 2).mean().sqrt(),
+        "a1": (ratio < 1.25).to(torch.float64).mean(),
+        "a2": (ratio < 1.25**2).to(torch.float64).mean(),
+        "a3": (ratio < 1.25**3).to(torch.float64).mean(),
+    }
+    return {name: float(values[name]) for name in METRIC_NAMES}
+
+
+def median_scale(
+    pred: Tensor, gt: Tensor, min_depth: float = 0.1, max_depth: float = 80.0
+) -> tuple[Tensor, float]:
+    """Scale ``pred`` by ``median(gt_valid) / median(pred_valid)`` (per image, spec §10).
+
+    The medians are taken over the valid GT pixels only, with ``torch.median`` semantics (the
+    lower of the two middle values for an even count, as in the authors' PackNet-derived code).
+    Clamping is left to :func:`compute_depth_metrics` (scale first, then clamp).
+
+    Args:
+        pred: predicted depth, ``[H,W]``.
+        gt: ground-truth depth, ``[H,W]``.
+
+    Returns:
+        The scaled prediction (``[H,W]``, dtype of ``pred``) and the ratio.
+
+    Raises:
+        ValueError: shapes differ, no valid GT pixel, or a non-positive prediction median.
+    """
+    _check_same_shape(pred, gt)
+    mask = valid_mask(gt, min_depth, max_depth)
+    if not bool(mask.any()):
+        raise ValueError(f"no valid ground-truth pixel in ({min_depth}, {max_depth})")
+    pred_median = pred[mask].to(torch.float64).median()
+    if not bool(pred_median > 0):
+        raise ValueError(f"median of the predicted depth must be > 0, got {float(pred_median)}")
+    ratio = float(gt[mask].to(torch.float64).median() / pred_median)
+    return (pred.to(torch.float64) * ratio).to(pred.dtype), ratio
+
+
+def flip_post_process(disp: Tensor, disp_flipped_back: Tensor) -> Tensor:
+    """Fuse a disparity with the one predicted on the flipped image (Monodepth/PackNet ramp).
+
+    With ``xs = linspace(0, 1, W)``, ``m = 1 - clamp(20 (xs - 0.05), 0, 1)`` and
+    ``m̂ = flip(m)``, returns ``m̂·d + m·d_f + (1 - m - m̂)·(d + d_f)/2``: the left border comes
+    from ``d_f``, the right border from ``d`` and the centre is the mean.
+
+    Args:
+        disp: disparity of the original image, ``[B,1,H,W]``.
+        disp_flipped_back: disparity of the flipped image, flipped back to the original
+            orientation, ``[B,1,H,W]``.
+
+    Returns:
+        The fused disparity, ``[B,1,H,W]``.
+    """
+    _check_same_shape(disp, disp_flipped_back)
+    if disp.ndim != 4:
+        raise ValueError(f"expected disparities of shape [B,1,H,W], got {tuple(disp.shape)}")
+    width = disp.shape[-1]
+    xs = torch.linspace(0.0, 1.0, width, dtype=disp.dtype, device=disp.device)
+    left = 1.0 - torch.clamp(20.0 * (xs - 0.05), 0.0, 1.0)
+    right = left.flip(0)
+    mean = 0.5 * (disp + disp_flipped_back)
+    return right * disp + left * disp_flipped_back + (1.0 - left - right) * mean
+
+
+class DepthMetrics(Metric):
+    """Per-condition-group means of the depth metrics, raw and (optionally) median-scaled.
+
+    A frame counts in every group whose substring occurs in its condition label (the rule of
+    :func:`md4all.data.conditions.groups_of`), e.g. ``night-rain`` counts in ``night``,
+    ``night-rain`` and ``all``. Images without a valid GT pixel are skipped (neither counted nor
+    summed) and tallied in ``skipped``.
+
+    States are per-image sums ``[G, M]`` and image counts ``[G]`` with ``dist_reduce_fx="sum"``,
+    so the metric reduces correctly across processes (DDP) and ``merge_state`` combines
+    instances; :meth:`compute` divides once at the end.
+
+    Example:
+        >>> m = DepthMetrics()
+        >>> gt = torch.full((1, 1, 4, 4), 10.0)
+        >>> m.update(torch.full((1, 1, 2, 2), 20.0), gt, ["night-rain"])
+        >>> m.compute()["night/abs_rel"]
+        1.0
+    """
+
+    is_differentiable = False
+    higher_is_better = None
+    full_state_update = False
+
+    def __init__(
+        self,
+        min_depth: float = 0.1,
+        max_depth: float = 80.0,
+        groups: Mapping[str, str] = EVAL_GROUPS,
+        median_scaling: bool = True,
+        **kwargs,
+    ) -> None:
+        super().__init__(**kwargs)
+        if not 0 <= min_depth < max_depth:
+            raise ValueError(f"need 0 <= min_depth < max_depth, got {min_depth}, {max_depth}")
+        if not groups:
+            raise ValueError("groups must name at least one evaluation group")
+        self.min_depth = float(min_depth)
+        self.max_depth = float(max_depth)
+        self.groups = dict(groups)
+        self.group_names = tuple(self.groups)
+        self.median_scaling = median_scaling
+        shape = (len(self.group_names), len(METRIC_NAMES))
+        self.add_state("sums", torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
+        if median_scaling:
+            self.add_state(
+                "sums_med", torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum"
+            )
+        self.add_state(
+            "counts", torch.zeros(len(self.group_names), dtype=torch.long), dist_reduce_fx="sum"
+        )
+        self.add_state("skipped", torch.zeros((), dtype=torch.long), dist_reduce_fx="sum")
+
+    def _group_mask(self, condition: str) -> Tensor:
+        member = [sub in condition for sub in self.groups.values()]
+        return torch.tensor(member, dtype=torch.bool, device=self.counts.device)
+
+    def _metric_vector(self, pred: Tensor, gt: Tensor) -> Tensor:
+        values = compute_depth_metrics(pred, gt, self.min_depth, self.max_depth)
+        return torch.tensor(
+            [values[name] for name in METRIC_NAMES], dtype=torch.float64, device=self.sums.device
+        )
+
+    def update(self, pred_depth: Tensor, gt: Tensor, conditions: Sequence[str]) -> None:
+        """Add a batch.
+
+        Args:
+            pred_depth: predicted depth (not disparity), ``[B,1,h,w]``; bilinearly upsampled
+                (``align_corners=True``, in float64) to the GT size when the sizes differ.
+            gt: ground-truth depth, ``[B,1,Hg,Wg]`` (0 = no measurement).
+            conditions: one condition label per image, e.g. ``"night-rain"``.
+        """
+        if pred_depth.ndim != 4 or pred_depth.shape[1] != 1:
+            raise ValueError(f"pred_depth must be [B,1,h,w], got {tuple(pred_depth.shape)}")
+        if gt.ndim != 4 or gt.shape[1] != 1 or gt.shape[0] != pred_depth.shape[0]:
+            raise ValueError(
+                f"gt must be [B,1,Hg,Wg] with B={pred_depth.shape[0]}, got {tuple(gt.shape)}"
+            )
+        if len(conditions) != gt.shape[0]:
+            raise ValueError(f"got {len(conditions)} conditions for a batch of {gt.shape[0]}")
+        if pred_depth.shape[-2:] != gt.shape[-2:]:
+            pred_depth = F.interpolate(
+                pred_depth.to(torch.float64),
+                size=gt.shape[-2:],
+                mode="bilinear",
+                align_corners=True,
+            )
+        for pred_i, gt_i, condition in zip(pred_depth[:, 0], gt[:, 0], conditions, strict=True):
+            if not bool(valid_mask(gt_i, self.min_depth, self.max_depth).any()):
+                self.skipped += 1
+                continue
+            rows = self._group_mask(condition)
+            self.counts += rows.long()
+            self.sums[rows] += self._metric_vector(pred_i, gt_i)
+            if self.median_scaling:
+                scaled, _ = median_scale(pred_i, gt_i, self.min_depth, self.max_depth)
+                self.sums_med[rows] += self._metric_vector(scaled, gt_i)
+
+    def compute(self) -> dict[str, float]:
+        """Flat means: ``{group}/{metric}``, ``{group}/{metric}_med``, ``{group}/count``,
+        ``skipped``. Groups without images are omitted."""
+        out: dict[str, float] = {}
+        for g, group in enumerate(self.group_names):
+            count = int(self.counts[g])
+            if count == 0:
+                continue
+            out[f"{group}/count"] = float(count)
+            for m, name in enumerate(METRIC_NAMES):
+                out[f"{group}/{name}"] = float(self.sums[g, m] / count)
+                if self.median_scaling:
+                    out[f"{group}/{name}{MEDIAN_SUFFIX}"] = float(self.sums_med[g, m] / count)
+        out["skipped"] = float(self.skipped)
+        return out

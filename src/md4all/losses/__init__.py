@@ -1,0 +1,1 @@
+"""md4all.losses."""

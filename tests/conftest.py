@@ -1,0 +1,31 @@
+"""Shared fixtures: a tiny synthetic world generated once per test session."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    torch.set_num_threads(max(1, int(os.environ.get("OMP_NUM_THREADS", "2"))))
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    skip_gpu = pytest.mark.skip(reason="needs a CUDA device")
+    for item in items:
+        if "gpu" in item.keywords and not torch.cuda.is_available():
+            item.add_marker(skip_gpu)
+
+
+@pytest.fixture(scope="session")
+def tiny_world(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny synthetic world (nuScenes format) shared by the whole session."""
+    from md4all.data.synthetic import WorldConfig, generate_world
+
+    root = tmp_path_factory.mktemp("data") / "synthetic" / "tiny-seed0"
+    return generate_world(root, WorldConfig.preset("tiny", seed=0), workers=1)

@@ -1,0 +1,120 @@
+"""Tests for md4all.losses.photometric: SSIM distance, photometric error, min reduction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from md4all.losses.photometric import min_reprojection, photometric_error, ssim
+
+C1, C2 = 0.01**2, 0.03**2
+
+
+def reference_ssim(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Loop SSIM distance over explicitly reflection-padded 3x3 windows, float64, [C,H,W]."""
+    xp = np.pad(x, ((0, 0), (1, 1), (1, 1)), mode="reflect")
+    yp = np.pad(y, ((0, 0), (1, 1), (1, 1)), mode="reflect")
+    out = np.zeros_like(x)
+    channels, height, width = x.shape
+    for c in range(channels):
+        for i in range(height):
+            for j in range(width):
+                wx = xp[c, i : i + 3, j : j + 3]
+                wy = yp[c, i : i + 3, j : j + 3]
+                mx, my = wx.mean(), wy.mean()
+                vx, vy = ((wx - mx) ** 2).mean(), ((wy - my) ** 2).mean()
+                cov = ((wx - mx) * (wy - my)).mean()
+                s = (2 * mx * my + C1) * (2 * cov + C2) / ((mx**2 + my**2 + C1) * (vx + vy + C2))
+                out[c, i, j] = min(max((1 - s) / 2, 0.0), 1.0)
+    return out
+
+
+class TestSSIM:
+    def test_identical_images_have_zero_distance(self) -> None:
+        torch.manual_seed(0)
+        x = torch.rand(2, 3, 5, 7, dtype=torch.float64)
+        torch.testing.assert_close(ssim(x, x.clone()), torch.zeros_like(x))
+
+    def test_constant_images_closed_form(self) -> None:
+        a, b = 0.3, 0.7
+        x = torch.full((1, 1, 3, 3), a, dtype=torch.float64)
+        y = torch.full((1, 1, 3, 3), b, dtype=torch.float64)
+        # zero variances: SSIM = (2ab + C1) / (a^2 + b^2 + C1)
+        expected = (1 - (2 * a * b + C1) / (a * a + b * b + C1)) / 2
+        torch.testing.assert_close(ssim(x, y), torch.full_like(x, expected))
+
+    def test_hand_computed_centre_pixel(self) -> None:
+        values = [i / 8 for i in range(9)]
+        x = torch.tensor(values, dtype=torch.float64).reshape(1, 1, 3, 3)
+        y = torch.full_like(x, 0.5)
+        # the centre window is the whole image: mu_x = 0.5, var_x = 7.5 / 64, var_y = cov = 0
+        mu, var = 0.5, sum((v - 0.5) ** 2 for v in values) / 9
+        s = (2 * mu * 0.5 + C1) * C2 / ((mu**2 + 0.25 + C1) * (var + C2))
+        assert ssim(x, y)[0, 0, 1, 1].item() == pytest.approx((1 - s) / 2, rel=1e-12)
+
+    def test_parity_with_loop(self) -> None:
+        torch.manual_seed(1)
+        x = torch.rand(2, 3, 5, 6, dtype=torch.float64)
+        y = (x + 0.2 * torch.randn_like(x)).clamp(0, 1)
+        out = ssim(x, y)
+        assert out.shape == (2, 3, 5, 6)
+        for b in range(2):
+            np.testing.assert_allclose(
+                out[b].numpy(), reference_ssim(x[b].numpy(), y[b].numpy()), rtol=1e-10, atol=1e-12
+            )
+
+    def test_parity_with_reflection_pad_avg_pool(self) -> None:
+        torch.manual_seed(2)
+        x, y = torch.rand(2, 1, 3, 6, 5, dtype=torch.float32)
+        pool = torch.nn.Sequential(torch.nn.ReflectionPad2d(1), torch.nn.AvgPool2d(3, 1))
+        mx, my = pool(x), pool(y)
+        vx, vy, cov = pool(x * x) - mx**2, pool(y * y) - my**2, pool(x * y) - mx * my
+        s = (2 * mx * my + C1) * (2 * cov + C2) / ((mx**2 + my**2 + C1) * (vx + vy + C2))
+        torch.testing.assert_close(ssim(x, y), ((1 - s) / 2).clamp(0, 1), atol=1e-6, rtol=0)
+
+    def test_shape_mismatch(self) -> None:
+        with pytest.raises(ValueError, match="one shape"):
+            ssim(torch.zeros(1, 3, 4, 4), torch.zeros(1, 3, 4, 5))
+
+
+class TestPhotometricError:
+    def test_constant_offset(self) -> None:
+        a, offset, alpha = 0.4, 0.1, 0.85
+        target = torch.full((2, 3, 4, 5), a, dtype=torch.float64)
+        pred = target + offset
+        ssim_term = (1 - (2 * a * (a + offset) + C1) / (a * a + (a + offset) ** 2 + C1)) / 2
+        expected = alpha * ssim_term + (1 - alpha) * offset
+        out = photometric_error(pred, target, alpha)
+        assert out.shape == (2, 1, 4, 5)
+        torch.testing.assert_close(out, torch.full_like(out, expected))
+
+    def test_textured_pair_against_loop(self) -> None:
+        torch.manual_seed(3)
+        target = torch.rand(1, 3, 4, 5, dtype=torch.float64)
+        pred = torch.rand(1, 3, 4, 5, dtype=torch.float64)
+        ssim_map = reference_ssim(pred[0].numpy(), target[0].numpy()).mean(axis=0)
+        l1 = np.abs(pred[0].numpy() - target[0].numpy()).mean(axis=0)
+        expected = 0.7 * ssim_map + 0.3 * l1
+        np.testing.assert_allclose(
+            photometric_error(pred, target, 0.7)[0, 0].numpy(), expected, rtol=1e-10
+        )
+
+    def test_gradcheck(self) -> None:
+        torch.manual_seed(4)
+        pred = torch.rand(1, 3, 4, 4, dtype=torch.float64, requires_grad=True)
+        target = torch.rand(1, 3, 4, 4, dtype=torch.float64)
+        assert torch.autograd.gradcheck(lambda p: photometric_error(p, target), (pred,))
+
+
+class TestMinReprojection:
+    def test_min_and_index(self) -> None:
+        a = torch.tensor([[[[1.0, 5.0], [3.0, 2.0]]]])
+        b = torch.tensor([[[[2.0, 4.0], [3.0, 1.0]]]])
+        minimum, index = min_reprojection([a, b])
+        torch.testing.assert_close(minimum, torch.tensor([[[[1.0, 4.0], [3.0, 1.0]]]]))
+        assert index.tolist() == [[[[0, 1], [0, 1]]]]  # the tie at (1, 0) goes to the first map
+
+    def test_empty(self) -> None:
+        with pytest.raises(ValueError, match="at least one"):
+            min_reprojection([])
