@@ -88,8 +88,12 @@ class DepthDataModule(L.LightningDataModule):
 
     @override
     def setup(self, stage: str) -> None:
-        splits = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",),
-                  "predict": ("test",)}[stage]
+        splits = {
+            "fit": ("train", "val"),
+            "validate": ("val",),
+            "test": ("test",),
+            "predict": ("test",),
+        }[stage]
         for split in splits:
             if self.factories.get(split) is not None:
                 self.dataset(split)

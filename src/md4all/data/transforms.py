@@ -93,8 +93,12 @@ class ColorJitter:
         saturation: Sequence[float] = (0.8, 1.2),
         hue: Sequence[float] = (-0.05, 0.05),
     ) -> None:
-        for name, value in (("brightness", brightness), ("contrast", contrast),
-                            ("saturation", saturation), ("hue", hue)):
+        for name, value in (
+            ("brightness", brightness),
+            ("contrast", contrast),
+            ("saturation", saturation),
+            ("hue", hue),
+        ):
             if len(value) != 2 or value[0] > value[1]:
                 raise ValueError(f"color_jitter.{name} must be [low, high], got {list(value)}")
         if not -0.5 <= hue[0] <= hue[1] <= 0.5:
@@ -153,6 +157,7 @@ class SampleTransform:
                 for fid, T in item[keys.POSE_GT].items()
             }
         if keys.DEPTH_GT in item:
-            sample[keys.DEPTH_GT] = torch.as_tensor(np.asarray(item[keys.DEPTH_GT]),
-                                                    dtype=torch.float32)
+            sample[keys.DEPTH_GT] = torch.as_tensor(
+                np.asarray(item[keys.DEPTH_GT]), dtype=torch.float32
+            )
         return sample

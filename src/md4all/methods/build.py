@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,8 @@ def build_module(model: DictConfig | Mapping[str, Any], method: DictConfig | Map
         method_cfg,
         depth_net=instantiate(model_cfg["depth_net"]),
         pose_net=instantiate(model_cfg["pose_net"]),
-        build_config={"model": model_cfg, "method": method_cfg},
+        # JSON text, so Hydra does not instantiate it and checkpoints stay weights_only-safe.
+        build_config=json.dumps({"model": model_cfg, "method": method_cfg}),
         _recursive_=True,
     )
 
@@ -48,19 +50,44 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path} is not a loadable md4all checkpoint: {error}") from error
 
 
+def resolve_checkpoint(path: str | Path) -> Path:
+    """A checkpoint file from a file, a run folder or its ``checkpoints/`` folder.
+
+    For a folder, the best checkpoint recorded by the ModelCheckpoint callback in ``last.ckpt``
+    is used when it exists, else ``last.ckpt``.
+    """
+    path = Path(path)
+    if path.is_file():
+        return path
+    folder = path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    last = folder / "last.ckpt"
+    if not last.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path} (expected a .ckpt file or a run folder "
+                                f"holding checkpoints/last.ckpt)")
+    for key, state in read_checkpoint(last).get("callbacks", {}).items():
+        if key.startswith("ModelCheckpoint") and state.get("best_model_path"):
+            best = Path(state["best_model_path"])
+            best = best if best.is_file() else folder / best.name
+            if best.is_file():
+                return best
+    return last
+
+
 def load_module(path: str | Path, **method_overrides: Any) -> L.LightningModule:
     """Rebuild the LightningModule stored in a checkpoint written by ``md4all.train``.
 
     ImageNet initialisation is skipped (the checkpoint holds the trained weights).
     """
+    path = resolve_checkpoint(path)
     checkpoint = read_checkpoint(path)
     build = checkpoint.get("hyper_parameters", {}).get("build_config")
-    if build is None:
+    if not isinstance(build, str):
         raise ValueError(
             f"{path} has no md4all build_config in its hyper_parameters: was it written by "
             "md4all.train? (authors' checkpoints: convert them first)"
         )
-    model_cfg = copy.deepcopy(build["model"])
+    build = json.loads(build)
+    model_cfg = build["model"]
     for net in ("depth_net", "pose_net"):
         model_cfg[net]["encoder"]["weights"] = None
     module = build_module(model_cfg, build["method"], **method_overrides)

@@ -103,8 +103,8 @@ class SelfSupervised(DepthEvaluation, L.LightningModule):
         eval_min_depth, eval_max_depth: GT validity range of the metrics.
         monitor: the metric the best checkpoint is chosen by (kept for the record).
         sample_images_per_condition: pictures per condition written after each evaluation.
-        build_config: the model/method config, stored in checkpoints so evaluation can rebuild
-            the networks without the training command.
+        build_config: the model/method config as JSON, stored in checkpoints so evaluation
+            can rebuild the networks without the training command.
     """
 
     def __init__(
@@ -120,7 +120,7 @@ class SelfSupervised(DepthEvaluation, L.LightningModule):
         eval_max_depth: float = 80.0,
         monitor: str = "val/day-clear/abs_rel",
         sample_images_per_condition: int = 2,
-        build_config: dict | None = None,
+        build_config: str | None = None,
     ) -> None:
         super().__init__()
         if scheduler_interval not in ("epoch", "step"):

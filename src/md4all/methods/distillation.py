@@ -1,0 +1,219 @@
+"""md4all-DD: a depth net distilled from a frozen day-trained baseline (paper §3.1.3, spec §8.5)."""
+
+from __future__ import annotations
+
+import copy
+import logging
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+from typing_extensions import override
+
+from md4all.data import keys
+from md4all.eval.metrics import DepthMetrics
+from md4all.losses.distillation import DistillationLoss
+from md4all.methods.build import load_module
+from md4all.methods.self_supervised import (
+    DepthEvaluation,
+    OptimizerFactory,
+    SchedulerFactory,
+    flip_horizontally,
+)
+from md4all.models.depth_net import DepthNet
+
+log = logging.getLogger(__name__)
+
+TEACHER_BN_MODES = ("eval", "train")
+TEACHER_NORMALIZATIONS = ("teacher", "student")
+_MISSING = "???"  # Hydra's marker of a required value left unset (``teacher: ???``)
+
+
+def load_teacher_depth_net(path: str | Path) -> DepthNet:
+    """The depth net of a checkpoint written by ``md4all.train`` (a .ckpt or its run folder)."""
+    hint = ("the DD teacher must be a baseline checkpoint written by md4all.train (a .ckpt file "
+            "or its run folder): method.teacher=PATH")
+    try:
+        module = load_module(path)
+    except FileNotFoundError as error:
+        raise FileNotFoundError(f"DD teacher not found at {path}: {hint} ({error})") from error
+    except ValueError as error:
+        raise ValueError(f"DD teacher {path} cannot be loaded: {hint} ({error})") from error
+    depth_net = getattr(module, "depth_net", None)
+    if not isinstance(depth_net, DepthNet):
+        raise ValueError(f"DD teacher {path} holds no depth_net ({type(module).__name__}): {hint}")
+    return depth_net
+
+
+class DayDistillation(DepthEvaluation, L.LightningModule):
+    """Train a depth net only by matching a frozen teacher's disparities (md4all-DD).
+
+    The student sees the depth input (``IMAGE_INPUT``: easy or translated, augmented, batch-flipped
+    with ``flip_probability``); the teacher sees the clean easy key frame ``IMAGE[0]``, unflipped,
+    with the real ``CONDITION``. The loss is :class:`DistillationLoss` only.
+
+    The teacher is loaded from ``teacher`` when fitting starts (``setup("fit")``), not here, so a
+    DD checkpoint can be evaluated without the teacher file. It is kept outside the module registry
+    (a plain tuple attribute): it is not in ``parameters()`` (so never in the optimiser),
+    ``state_dict()`` or checkpoints, and not affected by Lightning's ``train()``/``eval()``; it is
+    moved to the module's device in ``on_fit_start``. Resuming a fit reloads it from ``teacher``.
+
+    Args:
+        depth_net: the student, the network that is trained and deployed.
+        teacher: path of the baseline checkpoint (.ckpt or run folder); needed only to fit.
+        loss: the distillation loss.
+        optimizer: ``f(params) -> Optimizer`` (Hydra ``_partial_``); it gets the student only.
+        scheduler: ``f(optimizer) -> LRScheduler`` or ``None``.
+        scheduler_interval: ``epoch`` (authors) or ``step``.
+        flip_probability: chance that a whole batch's student input is mirrored (spec §5.5).
+        eval_min_depth, eval_max_depth: GT validity range of the metrics.
+        monitor: the metric the best checkpoint is chosen by (kept for the record).
+        sample_images_per_condition: pictures per condition written after each evaluation.
+        teacher_bn_mode: ``"eval"`` (BN running stats, frozen) or ``"train"`` (the authors' Q5:
+            batch statistics, running stats updated; they only matter if the teacher is later
+            run in eval mode, which DD never does).
+        teacher_normalization: ``"teacher"`` (its own normaliser, from its checkpoint) or
+            ``"student"`` (the authors' Q6: a copy of the student's normaliser, e.g. Daytime).
+        pose_net: accepted because ``build_module`` passes one, and discarded: the authors run
+            the pose net during DD but it gets no gradient, so it changes nothing.
+        build_config: the model/method config as JSON, stored in checkpoints (``load_module``).
+    """
+
+    def __init__(
+        self,
+        depth_net: DepthNet,
+        teacher: str | None,
+        loss: DistillationLoss,
+        optimizer: OptimizerFactory,
+        scheduler: SchedulerFactory | None = None,
+        scheduler_interval: str = "epoch",
+        flip_probability: float = 0.5,
+        eval_min_depth: float = 0.1,
+        eval_max_depth: float = 80.0,
+        monitor: str = "val/night/abs_rel",
+        sample_images_per_condition: int = 2,
+        teacher_bn_mode: str = "eval",
+        teacher_normalization: str = "teacher",
+        pose_net: nn.Module | None = None,
+        build_config: str | None = None,
+    ) -> None:
+        super().__init__()
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}")
+        if teacher_bn_mode not in TEACHER_BN_MODES:
+            raise ValueError(f"teacher_bn_mode must be one of {TEACHER_BN_MODES}, got {teacher_bn_mode!r}")
+        if teacher_normalization not in TEACHER_NORMALIZATIONS:
+            raise ValueError(f"teacher_normalization must be one of {TEACHER_NORMALIZATIONS}, "
+                             f"got {teacher_normalization!r}")
+        self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"])
+        del pose_net
+        self.depth_net = depth_net
+        self.loss = loss
+        self.teacher_path = teacher
+        self.teacher_bn_mode = teacher_bn_mode
+        self.teacher_normalization = teacher_normalization
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.scheduler_interval = scheduler_interval
+        self.flip_probability = flip_probability
+        self.eval_max_depth = eval_max_depth
+        self.sample_images_per_condition = sample_images_per_condition
+        self.val_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
+        self.test_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
+        self.test_results: dict[str, float] = {}
+        # A tuple, so nn.Module does not register the teacher (see the class docstring).
+        self._teacher: tuple[DepthNet, ...] = ()
+
+    @property
+    def teacher(self) -> DepthNet:
+        """The frozen teacher depth net; available once :meth:`load_teacher` has run."""
+        if not self._teacher:
+            raise RuntimeError("the DD teacher is not loaded: fit the module or call load_teacher()")
+        return self._teacher[0]
+
+    def load_teacher(self) -> DepthNet:
+        """Load, freeze and configure the teacher from ``teacher`` (once); returns it."""
+        if self._teacher:
+            return self._teacher[0]
+        if self.teacher_path in (None, _MISSING):
+            raise ValueError("DayDistillation needs a teacher to fit: set method.teacher=PATH to "
+                             "a baseline checkpoint written by md4all.train")
+        teacher = load_teacher_depth_net(self.teacher_path)
+        if self.teacher_normalization == "student":
+            teacher.normalizer = copy.deepcopy(self.depth_net.normalizer)
+        teacher.requires_grad_(False)
+        teacher.train(self.teacher_bn_mode == "train")
+        log.info("DD teacher: %s (BN %s mode, %s normaliser %r)", self.teacher_path,
+                 self.teacher_bn_mode, self.teacher_normalization, teacher.normalizer)
+        self._teacher = (teacher.to(device=self.device, dtype=self.dtype),)
+        return teacher
+
+    @override
+    def setup(self, stage: str) -> None:
+        if stage == "fit":
+            self.load_teacher()
+
+    @override
+    def on_fit_start(self) -> None:
+        self._teacher = (self.teacher.to(device=self.device, dtype=self.dtype),)
+
+    def teacher_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
+        """Teacher disparities of the clean easy key frame, unflipped, per scale ``[B,1,h,w]``."""
+        teacher = self.teacher
+        teacher.train(self.teacher_bn_mode == "train")
+        with torch.no_grad():
+            return teacher(batch[keys.IMAGE][0], list(batch[keys.CONDITION]))
+
+    def student_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
+        """Student disparities of the (possibly flipped) depth input, per scale ``[B,1,h,w]``."""
+        image = batch[keys.IMAGE_INPUT]
+        conditions = list(batch[keys.INPUT_CONDITION])
+        flip = self.training and bool(torch.rand(()) < self.flip_probability)
+        if not flip:
+            return self.depth_net(image, conditions)
+        return [flip_horizontally(d) for d in self.depth_net(flip_horizontally(image), conditions)]
+
+    def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        """``{"loss", "distillation"}`` of one batch; ``"loss"`` is optimised (they are equal)."""
+        distillation = self.loss(self.student_disparities(batch), self.teacher_disparities(batch))
+        return {"loss": distillation, "distillation": distillation}
+
+    @override
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        losses = self.training_losses(batch)
+        batch_size = batch[keys.IMAGE_INPUT].shape[0]
+        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
+        self.log("train/distillation", losses["distillation"], batch_size=batch_size)
+        return losses["loss"]
+
+    @override
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self.evaluate_batch(batch, self.val_metrics)
+
+    @override
+    def on_validation_epoch_end(self) -> None:
+        self.finish_evaluation(self.val_metrics, "val")
+
+    @override
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self.evaluate_batch(batch, self.test_metrics)
+
+    @override
+    def on_test_epoch_end(self) -> None:
+        self.test_results = self.finish_evaluation(self.test_metrics, "test")
+
+    @override
+    def configure_optimizers(self) -> Any:
+        optimizer = self.optimizer_factory([{"params": self.depth_net.parameters()}])
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        return {"optimizer": optimizer,
+                "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
+
+    def networks(self) -> dict[str, nn.Module]:
+        """The networks a checkpoint holds, by attribute name (the student only)."""
+        return {"depth_net": self.depth_net}

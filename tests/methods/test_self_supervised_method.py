@@ -1,0 +1,62 @@
+"""The baseline LightningModule learns: a few dozen steps on one fixed batch lower its loss."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from md4all.config import conf_dir
+from md4all.data.datamodule import DepthDataModule
+from md4all.methods.build import build_module
+
+
+def _module_and_batch(tiny_world: Path, method: str = "baseline"):
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[
+            "dataset=synthetic", f"method={method}", "dataset.world.preset=tiny",
+            f"paths.data_dir={tiny_world.parents[1]}", "paths.root_dir=.", "paths.run_dir=.",
+            f"paths.cache_dir={tiny_world.parent / 'cache'}", "method.flip_probability=0.0",
+            "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=4",
+            "dataset.datamodule.color_jitter=null",
+        ])
+    torch.manual_seed(0)
+    from hydra.utils import instantiate
+
+    datamodule: DepthDataModule = instantiate(cfg.dataset.datamodule)
+    batch = next(iter(datamodule.train_dataloader()))
+    return build_module(cfg.model, cfg.method), batch
+
+
+def test_overfit_one_batch_lowers_the_loss(tiny_world: Path) -> None:
+    module, batch = _module_and_batch(tiny_world)
+    module.train()
+    optimizer = torch.optim.Adam(module.parameters(), lr=2e-4)
+    losses = []
+    for _ in range(40):
+        optimizer.zero_grad()
+        terms = module.training_losses(batch)
+        terms["loss"].backward()
+        optimizer.step()
+        losses.append(terms["loss"].item())
+    assert all(torch.isfinite(torch.tensor(losses)))
+    first, last = sum(losses[:3]) / 3, sum(losses[-3:]) / 3
+    assert last < 0.8 * first, (first, last)
+
+
+def test_checkpoint_hparams_rebuild_the_module(tiny_world: Path, tmp_path: Path) -> None:
+    from md4all.methods.build import load_module
+
+    module, batch = _module_and_batch(tiny_world, method="md2")
+    path = tmp_path / "m.ckpt"
+    torch.save({"state_dict": module.state_dict(),
+                "hyper_parameters": dict(module.hparams)}, path)
+    rebuilt = load_module(path)
+    module.eval(), rebuilt.eval()
+    image = batch["image"][0]
+    with torch.no_grad():
+        a = module.depth_net(image, ["day-clear"] * len(image))[0]
+        b = rebuilt.depth_net(image, ["day-clear"] * len(image))[0]
+    assert torch.equal(a, b)
+    assert rebuilt.loss.velocity_weight == 0.0
