@@ -29,10 +29,11 @@ def test_groups_are_not_empty() -> None:
 @pytest.mark.parametrize("dataset", GROUP_FILES["dataset"])
 @pytest.mark.parametrize("method", GROUP_FILES["method"])
 def test_every_combination_composes(dataset: str, method: str) -> None:
+    extra = ["method.teacher=/tmp/teacher.ckpt"] if method == "dd" else []
     cfg = _compose(f"dataset={dataset}", f"method={method}", "paths.root_dir=/tmp/x",
-                   "paths.run_dir=/tmp/x/run")
+                   "paths.run_dir=/tmp/x/run", *extra)
     OmegaConf.resolve(cfg)  # every interpolation resolves
-    assert cfg.method._target_.endswith("SelfSupervised")
+    assert cfg.method._target_.rsplit(".", 1)[1] in ("SelfSupervised", "DayDistillation")
     assert cfg.dataset.datamodule.height % 32 == 0
 
 

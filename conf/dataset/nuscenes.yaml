@@ -54,6 +54,9 @@ dataset:
     eval_batch_size: 16
     num_workers: 8
     repeat: 2                     # authors' TRAINING.REPEAT: one epoch = 2 passes
+    mixing: ${mixing}
+    noise: ${augmentation.noise}
+    erasing: ${augmentation.erasing}
     color_jitter:
       probability: 1.0
       brightness: [0.8, 1.2]

@@ -63,6 +63,9 @@ dataset:
     eval_batch_size: 16
     num_workers: 2
     repeat: 1
+    mixing: ${mixing}
+    noise: ${augmentation.noise}
+    erasing: ${augmentation.erasing}
     color_jitter:
       probability: 1.0
       brightness: [0.8, 1.2]

@@ -12,6 +12,8 @@ import torch
 from torch.utils.data import ConcatDataset, DataLoader, Dataset
 from typing_extensions import override
 
+from md4all.data.augment import HeavyNoise, RandomErasing
+from md4all.data.mixing import ConditionMixer
 from md4all.data.transforms import ColorJitter, SampleTransform
 
 log = logging.getLogger(__name__)
@@ -38,6 +40,10 @@ class DepthDataModule(L.LightningDataModule):
         num_workers: DataLoader worker processes.
         repeat: the training set is concatenated this many times per epoch (authors: 2).
         color_jitter: keyword arguments of :class:`ColorJitter` (``None``: no jitter).
+        mixing: keyword arguments of :class:`ConditionMixer` (md4all's x % of translated
+            inputs; ``None`` or no conditions: the baseline).
+        noise: keyword arguments of :class:`HeavyNoise` (``None``: none).
+        erasing: keyword arguments of :class:`RandomErasing` for translated inputs.
         prepare: called once in :meth:`prepare_data` (e.g. generate the synthetic world).
         pin_memory: pin host memory when a GPU is used.
     """
@@ -54,6 +60,9 @@ class DepthDataModule(L.LightningDataModule):
         num_workers: int = 4,
         repeat: int = 1,
         color_jitter: Mapping[str, Any] | None = None,
+        mixing: Mapping[str, Any] | None = None,
+        noise: Mapping[str, Any] | None = None,
+        erasing: Mapping[str, Any] | None = None,
         prepare: Callable[[], Any] | None = None,
         pin_memory: bool = True,
     ) -> None:
@@ -65,6 +74,9 @@ class DepthDataModule(L.LightningDataModule):
         self.batch_size, self.eval_batch_size = batch_size, eval_batch_size
         self.num_workers, self.repeat = num_workers, repeat
         self.color_jitter = ColorJitter(**color_jitter) if color_jitter else None
+        self.mixer = ConditionMixer(**mixing) if mixing else None
+        self.noise = HeavyNoise(**noise) if noise else None
+        self.erasing = RandomErasing(**erasing) if erasing else None
         self.prepare = prepare
         self.pin_memory = pin_memory
         self.datasets: dict[str, Dataset] = {}
@@ -80,8 +92,11 @@ class DepthDataModule(L.LightningDataModule):
             factory = self.factories.get(split)
             if factory is None:
                 raise ValueError(f"this dataset config defines no '{split}' split")
-            jitter = self.color_jitter if split == "train" else None
-            transform = SampleTransform(self.height, self.width, color_jitter=jitter)
+            if split == "train":
+                transform = SampleTransform(self.height, self.width, self.color_jitter,
+                                            self.mixer, self.noise, self.erasing)
+            else:
+                transform = SampleTransform(self.height, self.width)
             self.datasets[split] = factory(transform=transform)
             log.info("%s split: %d samples", split, len(self.datasets[split]))
         return self.datasets[split]

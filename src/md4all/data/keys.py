@@ -45,3 +45,4 @@ SAMPLE_ID = "sample_id"
 
 # Keys of the raw item a dataset reader produces before the DataModule's transforms.
 FILENAME = "filename"  # dict[int, str]: image path of each frame, relative to the dataset root
+DATAROOT = "dataroot"  # str: the dataset root the filenames are relative to (holds translated/)

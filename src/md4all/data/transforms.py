@@ -19,6 +19,8 @@ import torch
 from torch import Tensor
 
 from md4all.data import keys
+from md4all.data.augment import HeavyNoise, RandomErasing
+from md4all.data.mixing import ConditionMixer
 
 
 def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -118,16 +120,57 @@ class ColorJitter:
 class SampleTransform:
     """Raw reader item -> batch-contract sample at ``height x width`` (see :mod:`keys`).
 
+    Order (spec §4): resize -> condition mixing of the depth input -> erasing of translated
+    inputs -> colour jitter (one draw for all frames and both nets) -> heavy noise (one pattern
+    per frame, shared by the depth and pose input of that frame). ``IMAGE`` stays clean.
+
     Args:
         height, width: network input size.
-        color_jitter: augmentation of the depth and pose inputs (``None``: no augmentation,
-            as for evaluation).
+        color_jitter: augmentation of the depth and pose inputs (``None``: none, as for eval).
+        mixer: swaps the depth input for a translation (``None``: never, the baseline).
+        noise: heavy noise (``None``: none).
+        erasing: random erasing of translated depth inputs (``None``: none).
     """
 
-    def __init__(self, height: int, width: int, color_jitter: ColorJitter | None = None) -> None:
+    def __init__(
+        self,
+        height: int,
+        width: int,
+        color_jitter: ColorJitter | None = None,
+        mixer: ConditionMixer | None = None,
+        noise: HeavyNoise | None = None,
+        erasing: RandomErasing | None = None,
+    ) -> None:
         self.height = height
         self.width = width
         self.color_jitter = color_jitter
+        self.mixer = mixer if mixer is not None and mixer.enabled else None
+        self.noise = noise
+        self.erasing = erasing
+
+    def depth_input(self, item: dict, easy: Tensor) -> tuple[Tensor, str, bool]:
+        """The depth net's key-frame input before jitter, its condition label, translated?"""
+        condition = item[keys.CONDITION]
+        if self.mixer is None:
+            return easy, condition, False
+        choice = self.mixer.choose()
+        if choice is None:
+            return easy, condition, False
+        translated = self.mixer.translated_input(item[keys.DATAROOT], item[keys.FILENAME][0],
+                                                 choice, condition)
+        if translated is None:
+            return easy, condition, False
+        image, label = translated
+        if image.shape[:2] != (self.height, self.width):
+            raise ValueError(
+                f"translated image for {item[keys.FILENAME][0]} ({choice}) is "
+                f"{image.shape[1]}x{image.shape[0]}, expected the network size "
+                f"{self.width}x{self.height} (spec §2.9: translations are stored resized)"
+            )
+        tensor = to_tensor_image(image)
+        if self.erasing is not None:
+            tensor = self.erasing(tensor)
+        return tensor, label, True
 
     def __call__(self, item: dict) -> dict:
         frames = item[keys.IMAGE]
@@ -137,16 +180,24 @@ class SampleTransform:
             for fid, img in frames.items()
         }
         K = scale_intrinsics(item[keys.K], self.width / w0, self.height / h0)
+        depth_input, input_condition, is_translated = self.depth_input(item, images[0])
         factors = self.color_jitter.draw() if self.color_jitter is not None else JitterFactors()
-        augmented = {fid: apply_color_jitter(img, factors) for fid, img in images.items()}
+        pose_inputs = {fid: apply_color_jitter(img, factors) for fid, img in images.items()}
+        depth_input = apply_color_jitter(depth_input, factors)
+        if self.noise is not None and torch.rand(()).item() < self.noise.probability:
+            for fid in pose_inputs:
+                pattern = self.noise.pattern(pose_inputs[fid].shape)
+                pose_inputs[fid] = self.noise.apply(pose_inputs[fid], pattern)
+                if fid == 0:
+                    depth_input = self.noise.apply(depth_input, pattern)
         condition = item[keys.CONDITION]
         sample = {
             keys.IMAGE: images,
-            keys.IMAGE_POSE: augmented,
-            keys.IMAGE_INPUT: augmented[0],
+            keys.IMAGE_POSE: pose_inputs,
+            keys.IMAGE_INPUT: depth_input,
             keys.CONDITION: condition,
-            keys.INPUT_CONDITION: condition,
-            keys.IS_TRANSLATED: torch.tensor(False),
+            keys.INPUT_CONDITION: input_condition,
+            keys.IS_TRANSLATED: torch.tensor(is_translated),
             keys.K: torch.from_numpy(K).float(),
             keys.INV_K: torch.from_numpy(np.linalg.inv(K)).float(),
             keys.SAMPLE_ID: item[keys.SAMPLE_ID],
