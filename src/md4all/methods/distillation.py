@@ -1,4 +1,4 @@
-"""md4all-DD: a depth net distilled from a frozen day-trained baseline (paper §3.1.3, spec §8.5)."""
+"""md4all-DD: a depth net distilled from a frozen day-trained baseline (spec §8.5, §9)."""
 
 from __future__ import annotations
 
@@ -18,10 +18,9 @@ from md4all.eval.metrics import DepthMetrics
 from md4all.losses.distillation import DistillationLoss
 from md4all.methods.build import load_module
 from md4all.methods.self_supervised import (
-    DepthEvaluation,
+    DepthMethod,
     OptimizerFactory,
     SchedulerFactory,
-    flip_horizontally,
 )
 from md4all.models.depth_net import DepthNet
 
@@ -29,7 +28,6 @@ log = logging.getLogger(__name__)
 
 TEACHER_BN_MODES = ("eval", "train")
 TEACHER_NORMALIZATIONS = ("teacher", "student")
-_MISSING = "???"  # Hydra's marker of a required value left unset (``teacher: ???``)
 
 
 def load_teacher_depth_net(path: str | Path) -> DepthNet:
@@ -48,7 +46,7 @@ def load_teacher_depth_net(path: str | Path) -> DepthNet:
     return depth_net
 
 
-class DayDistillation(DepthEvaluation, L.LightningModule):
+class DayDistillation(DepthMethod, L.LightningModule):
     """Train a depth net only by matching a frozen teacher's disparities (md4all-DD).
 
     The student sees the depth input (``IMAGE_INPUT``: easy or translated, augmented, batch-flipped
@@ -102,13 +100,19 @@ class DayDistillation(DepthEvaluation, L.LightningModule):
     ) -> None:
         super().__init__()
         if scheduler_interval not in ("epoch", "step"):
-            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}")
+            raise ValueError(
+                f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}"
+            )
         if teacher_bn_mode not in TEACHER_BN_MODES:
-            raise ValueError(f"teacher_bn_mode must be one of {TEACHER_BN_MODES}, got {teacher_bn_mode!r}")
+            raise ValueError(
+                f"teacher_bn_mode must be one of {TEACHER_BN_MODES}, got {teacher_bn_mode!r}"
+            )
         if teacher_normalization not in TEACHER_NORMALIZATIONS:
             raise ValueError(f"teacher_normalization must be one of {TEACHER_NORMALIZATIONS}, "
                              f"got {teacher_normalization!r}")
-        self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"])
+        self.save_hyperparameters(
+            ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"]
+        )
         del pose_net
         self.depth_net = depth_net
         self.loss = loss
@@ -131,14 +135,16 @@ class DayDistillation(DepthEvaluation, L.LightningModule):
     def teacher(self) -> DepthNet:
         """The frozen teacher depth net; available once :meth:`load_teacher` has run."""
         if not self._teacher:
-            raise RuntimeError("the DD teacher is not loaded: fit the module or call load_teacher()")
+            raise RuntimeError(
+                "the DD teacher is not loaded: fit the module or call load_teacher()"
+            )
         return self._teacher[0]
 
     def load_teacher(self) -> DepthNet:
         """Load, freeze and configure the teacher from ``teacher`` (once); returns it."""
         if self._teacher:
             return self._teacher[0]
-        if self.teacher_path in (None, _MISSING):
+        if self.teacher_path is None:
             raise ValueError("DayDistillation needs a teacher to fit: set method.teacher=PATH to "
                              "a baseline checkpoint written by md4all.train")
         teacher = load_teacher_depth_net(self.teacher_path)
@@ -167,18 +173,9 @@ class DayDistillation(DepthEvaluation, L.LightningModule):
         with torch.no_grad():
             return teacher(batch[keys.IMAGE][0], list(batch[keys.CONDITION]))
 
-    def student_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
-        """Student disparities of the (possibly flipped) depth input, per scale ``[B,1,h,w]``."""
-        image = batch[keys.IMAGE_INPUT]
-        conditions = list(batch[keys.INPUT_CONDITION])
-        flip = self.training and bool(torch.rand(()) < self.flip_probability)
-        if not flip:
-            return self.depth_net(image, conditions)
-        return [flip_horizontally(d) for d in self.depth_net(flip_horizontally(image), conditions)]
-
     def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         """``{"loss", "distillation"}`` of one batch; ``"loss"`` is optimised (they are equal)."""
-        distillation = self.loss(self.student_disparities(batch), self.teacher_disparities(batch))
+        distillation = self.loss(self.predict_disparities(batch), self.teacher_disparities(batch))
         return {"loss": distillation, "distillation": distillation}
 
     @override

@@ -32,15 +32,32 @@ def flip_horizontally(x: Tensor) -> Tensor:
     return torch.flip(x, dims=[-1])
 
 
-class DepthEvaluation:
-    """Depth metrics on val/test batches plus a few sample pictures per condition.
+class DepthMethod:
+    """What every md4all depth method shares: the (flipped) training forward and evaluation.
 
-    Mixed into every md4all LightningModule; it needs ``self.depth_net`` (the network evaluated)
-    and the ``val_metrics`` / ``test_metrics`` :class:`DepthMetrics` attributes.
+    Mixed into the LightningModules; it needs ``self.depth_net`` (the network trained and
+    evaluated), ``self.flip_probability``, ``self.eval_max_depth``,
+    ``self.sample_images_per_condition`` and :class:`DepthMetrics` attributes for val/test.
     """
 
     depth_net: DepthNet
+    flip_probability: float
+    eval_max_depth: float
     sample_images_per_condition: int
+    training: bool
+
+    def predict_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
+        """Depth-net disparities of the depth input, per scale ``[B,1,h,w]``.
+
+        In training the whole batch is mirrored with ``flip_probability`` and the outputs are
+        mirrored back (spec §5.5, the authors' batch-level flip of the depth input only).
+        """
+        image = batch[keys.IMAGE_INPUT]
+        conditions = list(batch[keys.INPUT_CONDITION])
+        flip = self.training and bool(torch.rand(()) < self.flip_probability)
+        if not flip:
+            return self.depth_net(image, conditions)
+        return [flip_horizontally(d) for d in self.depth_net(flip_horizontally(image), conditions)]
 
     def evaluate_batch(self, batch: Mapping[str, Any], metrics: DepthMetrics) -> Tensor:
         """Update ``metrics`` with the scale-0 depth of the clean key frames -> ``[B,1,H,W]``."""
@@ -86,7 +103,7 @@ class DepthEvaluation:
         save_depth_grid(out, rows, row_labels=labels, col_labels=["input", "prediction", "LiDAR GT"])
 
 
-class SelfSupervised(DepthEvaluation, L.LightningModule):
+class SelfSupervised(DepthMethod, L.LightningModule):
     """Monodepth2-style training of a depth and a pose network (spec §8, §9).
 
     ``method=baseline`` (velocity weight 0.02, metric scale), ``method=md2`` (no velocity,
@@ -138,15 +155,6 @@ class SelfSupervised(DepthEvaluation, L.LightningModule):
         self.val_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
         self.test_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
         self.test_results: dict[str, float] = {}
-
-    def predict_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
-        """Depth-net disparities of the (possibly flipped) depth input, per scale ``[B,1,h,w]``."""
-        image = batch[keys.IMAGE_INPUT]
-        conditions = list(batch[keys.INPUT_CONDITION])
-        flip = self.training and bool(torch.rand(()) < self.flip_probability)
-        if not flip:
-            return self.depth_net(image, conditions)
-        return [flip_horizontally(d) for d in self.depth_net(flip_horizontally(image), conditions)]
 
     def predict_poses(self, batch: Mapping[str, Any]) -> dict[int, Tensor]:
         """Key -> reference camera pose ``[B,4,4]`` for every context frame of the batch."""

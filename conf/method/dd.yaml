@@ -1,0 +1,28 @@
+# md4all-DD: distil a frozen day-trained baseline into a depth net fed easy and translated inputs
+# (paper §3.1.3, spec §8.5). Required: method.teacher=PATH, the baseline's .ckpt or run folder
+# (the authors use the baseline's last.ckpt, spec §9). The pose net is built but not trained.
+_target_: md4all.methods.distillation.DayDistillation
+teacher: ???
+loss:
+  _target_: md4all.losses.distillation.DistillationLoss
+  space: disparity              # authors' code (Q4); "depth" = the paper's Eq. 1
+  scales: null                  # every decoder scale, each at its native resolution
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 2.0e-4
+  weight_decay: 0.0
+scheduler:
+  _target_: torch.optim.lr_scheduler.StepLR
+  _partial_: true
+  step_size: 5
+  gamma: 0.5
+scheduler_interval: epoch
+flip_probability: 0.5
+eval_min_depth: ${dataset.eval.min_depth}
+eval_max_depth: ${dataset.eval.max_depth}
+monitor: val/night/abs_rel
+sample_images_per_condition: 2
+# Teacher quirks of the authors' code: "train" BN mode (Q5); "student" normaliser (Q6).
+teacher_bn_mode: eval
+teacher_normalization: teacher
