@@ -26,5 +26,7 @@ flip_probability: 0.5
 # Evaluation: metric depth (velocity gives scale); the median-scaled numbers are logged too.
 eval_min_depth: ${dataset.eval.min_depth}
 eval_max_depth: ${dataset.eval.max_depth}
+# Test-time normalisation instead of the depth net's own (null: its own; A15: {mode: dataset}).
+eval_normalization: null
 monitor: val/day-clear/abs_rel
 sample_images_per_condition: 2

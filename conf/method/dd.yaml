@@ -21,6 +21,8 @@ scheduler_interval: epoch
 flip_probability: 0.5
 eval_min_depth: ${dataset.eval.min_depth}
 eval_max_depth: ${dataset.eval.max_depth}
+# Test-time normalisation instead of the depth net's own (null: its own; A15: {mode: dataset}).
+eval_normalization: null
 monitor: val/night/abs_rel
 sample_images_per_condition: 2
 # Teacher quirks of the authors' code: "train" BN mode (Q5); "student" normaliser (Q6).

@@ -14,7 +14,6 @@ from torch import Tensor, nn
 from typing_extensions import override
 
 from md4all.data import keys
-from md4all.eval.metrics import DepthMetrics
 from md4all.losses.distillation import DistillationLoss
 from md4all.methods.build import load_module
 from md4all.methods.self_supervised import (
@@ -70,6 +69,8 @@ class DayDistillation(DepthMethod, L.LightningModule):
         eval_min_depth, eval_max_depth: GT validity range of the metrics.
         monitor: the metric the best checkpoint is chosen by (kept for the record).
         sample_images_per_condition: pictures per condition written after each evaluation.
+        eval_normalization: test-time input normalisation instead of the depth net's own
+            (``None``: the net's own; ablation A15 uses ``{mode: dataset}``).
         teacher_bn_mode: ``"eval"`` (BN running stats, frozen) or ``"train"`` (the authors' Q5:
             batch statistics, running stats updated; they only matter if the teacher is later
             run in eval mode, which DD never does).
@@ -91,6 +92,7 @@ class DayDistillation(DepthMethod, L.LightningModule):
         flip_probability: float = 0.5,
         eval_min_depth: float = 0.1,
         eval_max_depth: float = 80.0,
+        eval_normalization: Mapping[str, Any] | None = None,
         monitor: str = "val/night/abs_rel",
         sample_images_per_condition: int = 2,
         teacher_bn_mode: str = "eval",
@@ -123,11 +125,8 @@ class DayDistillation(DepthMethod, L.LightningModule):
         self.scheduler_factory = scheduler
         self.scheduler_interval = scheduler_interval
         self.flip_probability = flip_probability
-        self.eval_max_depth = eval_max_depth
-        self.sample_images_per_condition = sample_images_per_condition
-        self.val_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
-        self.test_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
-        self.test_results: dict[str, float] = {}
+        self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
+                             eval_normalization)
         # A tuple, so nn.Module does not register the teacher (see the class docstring).
         self._teacher: tuple[DepthNet, ...] = ()
 

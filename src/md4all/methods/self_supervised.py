@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ from md4all.data import keys
 from md4all.eval.metrics import DepthMetrics
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.models.depth_net import DepthNet
+from md4all.models.normalization import InputNormalizer
 from md4all.models.pose import PoseNet
 from md4all.viz.colormap import colorize_disparity, colorize_sparse_depth
 from md4all.viz.figures import save_depth_grid
@@ -35,16 +37,44 @@ def flip_horizontally(x: Tensor) -> Tensor:
 class DepthMethod:
     """What every md4all depth method shares: the (flipped) training forward and evaluation.
 
-    Mixed into the LightningModules; it needs ``self.depth_net`` (the network trained and
-    evaluated), ``self.flip_probability``, ``self.eval_max_depth``,
-    ``self.sample_images_per_condition`` and :class:`DepthMetrics` attributes for val/test.
+    Mixed into the LightningModules, which set ``self.depth_net`` and ``self.flip_probability``
+    and call :meth:`init_evaluation` in their ``__init__``.
     """
 
     depth_net: DepthNet
     flip_probability: float
-    eval_max_depth: float
-    sample_images_per_condition: int
     training: bool
+
+    def init_evaluation(self, min_depth: float, max_depth: float, sample_images_per_condition: int,
+                        normalization: Mapping[str, Any] | None = None) -> None:
+        """Set up val/test metrics, sample pictures and the test-time normalisation.
+
+        Args:
+            min_depth, max_depth: GT validity range of the metrics.
+            sample_images_per_condition: pictures per condition written after each evaluation.
+            normalization: :class:`InputNormalizer` arguments used instead of the depth net's
+                own at evaluation (ablation A15: ``{mode: dataset}``); ``None``: the net's own.
+        """
+        self.eval_max_depth = max_depth
+        self.sample_images_per_condition = sample_images_per_condition
+        self.val_metrics = DepthMetrics(min_depth=min_depth, max_depth=max_depth)
+        self.test_metrics = DepthMetrics(min_depth=min_depth, max_depth=max_depth)
+        self.test_results: dict[str, float] = {}
+        self.eval_normalizer = InputNormalizer(**normalization) if normalization else None
+        self._samples: dict[str, list] = {}
+
+    @contextmanager
+    def evaluation_normalizer(self) -> Iterator[None]:
+        """Within the block the depth net normalises with the test-time normaliser (if any)."""
+        if self.eval_normalizer is None:
+            yield
+            return
+        own = self.depth_net.normalizer
+        self.depth_net.normalizer = self.eval_normalizer
+        try:
+            yield
+        finally:
+            self.depth_net.normalizer = own
 
     def predict_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
         """Depth-net disparities of the depth input, per scale ``[B,1,h,w]``.
@@ -63,16 +93,16 @@ class DepthMethod:
         """Update ``metrics`` with the scale-0 depth of the clean key frames -> ``[B,1,H,W]``."""
         image = batch[keys.IMAGE][0]
         conditions = list(batch[keys.CONDITION])
-        disp = self.depth_net(image, conditions)[0]
+        with self.evaluation_normalizer():
+            disp = self.depth_net(image, conditions)[0]
         metrics.update(1.0 / disp, batch[keys.DEPTH_GT], conditions)
         self._collect_samples(image, disp, batch[keys.DEPTH_GT], conditions)
         return disp
 
     def _collect_samples(self, image: Tensor, disp: Tensor, gt: Tensor,
                          conditions: Sequence[str]) -> None:
-        store = self.__dict__.setdefault("_samples", {})
         for i, condition in enumerate(conditions):
-            rows = store.setdefault(condition, [])
+            rows = self._samples.setdefault(condition, [])
             if len(rows) < self.sample_images_per_condition:
                 rgb = (image[i].permute(1, 2, 0).clamp(0, 1) * 255).byte().cpu().numpy()
                 rows.append((rgb, disp[i, 0].float().cpu().numpy(), gt[i, 0].cpu().numpy()))
@@ -87,7 +117,7 @@ class DepthMethod:
 
     @rank_zero_only
     def _write_samples(self, stage: str) -> None:
-        samples = self.__dict__.pop("_samples", {})
+        samples, self._samples = self._samples, {}
         trainer = getattr(self, "_trainer", None)
         if not samples or trainer is None:
             return
@@ -118,6 +148,8 @@ class SelfSupervised(DepthMethod, L.LightningModule):
         scheduler_interval: ``epoch`` (authors) or ``step``.
         flip_probability: chance that a whole batch's depth input is mirrored (spec §5.5).
         eval_min_depth, eval_max_depth: GT validity range of the metrics.
+        eval_normalization: test-time input normalisation instead of the depth net's own
+            (``None``: the net's own; ablation A15 uses ``{mode: dataset}``).
         monitor: the metric the best checkpoint is chosen by (kept for the record).
         sample_images_per_condition: pictures per condition written after each evaluation.
         build_config: the model/method config as JSON, stored in checkpoints so evaluation
@@ -135,6 +167,7 @@ class SelfSupervised(DepthMethod, L.LightningModule):
         flip_probability: float = 0.5,
         eval_min_depth: float = 0.1,
         eval_max_depth: float = 80.0,
+        eval_normalization: Mapping[str, Any] | None = None,
         monitor: str = "val/day-clear/abs_rel",
         sample_images_per_condition: int = 2,
         build_config: str | None = None,
@@ -150,11 +183,8 @@ class SelfSupervised(DepthMethod, L.LightningModule):
         self.scheduler_factory = scheduler
         self.scheduler_interval = scheduler_interval
         self.flip_probability = flip_probability
-        self.eval_max_depth = eval_max_depth
-        self.sample_images_per_condition = sample_images_per_condition
-        self.val_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
-        self.test_metrics = DepthMetrics(min_depth=eval_min_depth, max_depth=eval_max_depth)
-        self.test_results: dict[str, float] = {}
+        self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
+                             eval_normalization)
 
     def predict_poses(self, batch: Mapping[str, Any]) -> dict[int, Tensor]:
         """Key -> reference camera pose ``[B,4,4]`` for every context frame of the batch."""
