@@ -4,8 +4,10 @@ defaults:
   - paths: default
   - model: resnet18        # replaced by the model stored in the checkpoint
   - method: baseline       # replaced by the method stored in the checkpoint
-  - dataset: synthetic
   - trainer: default
+  - dataset: synthetic
+  - mixing: none           # evaluation never mixes; the group only completes the dataset config
+  - augmentation: none
   - logger: none
   - callbacks: none
   - hydra: default

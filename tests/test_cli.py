@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 FAST = ["dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false"]
+        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
+        "trainer.log_every_n_steps=1"]
 
 
 def _run(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:

@@ -73,3 +73,9 @@ def test_entry_point_finds_its_config_from_another_cwd(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr
     assert "md4all.methods.self_supervised.SelfSupervised" in out.stdout
+
+
+def test_dataset_presets_override_the_trainer_defaults() -> None:
+    cfg = _compose("dataset=synthetic")
+    assert cfg.trainer.check_val_every_n_epoch is None and cfg.trainer.max_steps == 2400
+    assert cfg.method.scheduler_interval == "step"

@@ -1,0 +1,3 @@
+# Input augmentations of the depth and pose nets (losses always use the clean frames).
+noise: null
+erasing: null

@@ -1,0 +1,6 @@
+# md4all's condition mixing (AD/DD): the depth net sees a translated input with probability x,
+# split equally among the conditions (x: null -> |C|/(|C|+1)). No conditions = the baseline.
+conditions: []
+x: null
+on_missing: error      # or skip: keep the easy input and count a warning
+sequential: null       # the authors' order instead, e.g. {rain: 0.5, night: 0.33} (spec Q8)
