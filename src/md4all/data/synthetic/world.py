@@ -1,0 +1,590 @@
+"""The synthetic world's configuration, scene plan and per-scene layout, all derived from a seed.
+
+Frames (right-handed, metres):
+
+* **scene frame**: the street of one scene runs along +x, y points left, z up, the road surface
+  is z = 0. Geometry and trajectories live here; the ray caster works here.
+* **global frame**: the scene frame rotated by ``yaw`` about z and shifted by ``(x, y)``
+  (:attr:`SceneLayout.scene_to_global`); nuScenes ego poses are written in it.
+* **ego frame**: x forward, y left, z up, on the ground below the rear axle (nuScenes).
+* sensors: ``CAM_FRONT`` optical frame (x right, y down, z forward) and ``LIDAR_TOP``
+  (x right, y forward, z up), both mounted level; their poses in the ego frame are
+  :data:`CAMERA_TRANSLATION` / :data:`CAMERA_ROTATION` and :data:`LIDAR_TRANSLATION` /
+  :data:`LIDAR_ROTATION`.
+
+The ego moves on flat ground with yaw only, so every sensor stays level. The ray caster relies on
+that (each image column and each LiDAR azimuth is a vertical plane).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from md4all.data.conditions import DAY_CLEAR, DAY_RAIN, FRAME_CONDITIONS, NIGHT_CLEAR, NIGHT_RAIN
+
+GENERATOR_VERSION = "1"
+
+# Street cross-section (scene frame, |y| in metres).
+ROAD_HALF_WIDTH = 5.0  # kerb line
+EDGE_LINE_Y = 3.4  # solid line between driving lane and parking strip
+EGO_LANE_Y = -1.75  # right-hand traffic
+SIDEWALK_OUTER_Y = 8.0
+SIDEWALK_HEIGHT = 0.15
+PARKED_CAR_Y = 4.1
+
+# Sensor rig (pose of the sensor in the ego frame; rotation matrices map sensor axes to ego axes).
+CAMERA_TRANSLATION = (1.7, 0.0, 1.5)
+CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+LIDAR_TRANSLATION = (0.94, 0.0, 1.84)
+LIDAR_ROTATION = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+LIDAR_ELEVATION_DEG = (-30.0, 10.0)  # lowest and highest scan line
+
+
+class Material(IntEnum):
+    """Surface kinds; object 0 is always the ground plane (road, markings, verge)."""
+
+    GROUND = 0
+    SIDEWALK = 1
+    FACADE = 2
+    CAR_BODY = 3
+    CAR_CABIN = 4
+    POLE = 5
+    TRUNK = 6
+    CANOPY = 7
+    LAMP_HEAD = 8
+    SIGN = 9
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Everything that determines a synthetic world; equal configs give byte-identical worlds.
+
+    ``frames_per_scene`` (training scenes) and ``eval_frames_per_scene`` (val / test scenes)
+    count camera frames; every ``key_stride``-th one (starting with the first, ending with the
+    last) is a key frame (a nuScenes sample with a LiDAR scan), the others are sweeps.
+    ``stop_every``: every n-th day-clear training scene contains a stop (0 = none).
+    ``lidar_drop_far`` is the share of rain returns lost beyond ~25 m.
+    """
+
+    seed: int = 0
+    width: int = 128
+    height: int = 64
+    fov_deg: float = 90.0
+    fps: int = 10
+    key_stride: int = 1
+    frames_per_scene: int = 48
+    eval_frames_per_scene: int = 32
+    train_scenes: int = 20
+    train_adverse_scenes: int = 3
+    val_scenes_per_condition: int = 2
+    test_scenes_per_condition: int = 2
+    stop_every: int = 4
+    lidar_lines: int = 32
+    lidar_azimuth_steps: int = 192
+    lidar_max_range: float = 80.0
+    lidar_drop_far: float = 0.7
+    jpeg_quality: int = 95
+
+    def __post_init__(self) -> None:
+        positive = (
+            "width",
+            "height",
+            "fps",
+            "key_stride",
+            "frames_per_scene",
+            "eval_frames_per_scene",
+            "lidar_lines",
+            "lidar_azimuth_steps",
+        )
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise ValueError(f"WorldConfig.{name} must be >= 1, got {getattr(self, name)}")
+        counts = (
+            "train_scenes",
+            "train_adverse_scenes",
+            "val_scenes_per_condition",
+            "test_scenes_per_condition",
+            "stop_every",
+        )
+        for name in counts:
+            if getattr(self, name) < 0:
+                raise ValueError(f"WorldConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 10.0 <= self.fov_deg <= 150.0:
+            raise ValueError(f"WorldConfig.fov_deg must be in [10, 150], got {self.fov_deg}")
+        for name in ("frames_per_scene", "eval_frames_per_scene"):
+            frames = getattr(self, name)
+            if frames < 2 * self.key_stride + 1:
+                raise ValueError(
+                    f"WorldConfig.{name}={frames} gives fewer than 3 key frames with "
+                    f"key_stride={self.key_stride}"
+                )
+            if (frames - 1) % self.key_stride:
+                raise ValueError(
+                    f"WorldConfig.{name} - 1 ({frames - 1}) must be a multiple of key_stride "
+                    f"({self.key_stride}) so a scene ends on a key frame"
+                )
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(
+                f"WorldConfig.jpeg_quality must be in [1, 100], got {self.jpeg_quality}"
+            )
+        if not 0.0 <= self.lidar_drop_far <= 1.0:
+            raise ValueError(
+                f"WorldConfig.lidar_drop_far must be in [0, 1], got {self.lidar_drop_far}"
+            )
+        if self.train_scenes + self.val_scenes_per_condition + self.test_scenes_per_condition == 0:
+            raise ValueError("WorldConfig has no scenes")
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> WorldConfig:
+        """A named configuration (``default`` or ``tiny``) with field overrides applied."""
+        if name not in _PRESETS:
+            raise ValueError(
+                f"unknown synthetic world preset {name!r}; choose from {sorted(_PRESETS)}"
+            )
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(overrides) - fields)
+        if unknown:
+            raise ValueError(f"unknown WorldConfig field(s) {unknown}; known: {sorted(fields)}")
+        return cls(**{**_PRESETS[name], **overrides})
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @property
+    def fx(self) -> float:
+        """Focal length in pixels (fx = fy) for the horizontal field of view."""
+        return self.width / (2.0 * math.tan(math.radians(self.fov_deg) / 2.0))
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """``[3,3]`` K; pixel centres at integer coordinates, so ``c = (size - 1) / 2``."""
+        f = self.fx
+        return np.array(
+            [[f, 0.0, (self.width - 1) / 2.0], [0.0, f, (self.height - 1) / 2.0], [0.0, 0.0, 1.0]]
+        )
+
+
+_PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "tiny": {
+        "frames_per_scene": 9,
+        "eval_frames_per_scene": 9,
+        "key_stride": 2,
+        "train_scenes": 2,
+        "train_adverse_scenes": 1,
+        "val_scenes_per_condition": 1,
+        "test_scenes_per_condition": 1,
+        "stop_every": 2,
+    },
+}
+
+
+def derive_seed(*parts: object) -> int:
+    """A 63-bit seed from any printable parts (stable across processes and platforms)."""
+    digest = hashlib.sha256("/".join(str(p) for p in parts).encode()).digest()
+    return int.from_bytes(digest[:8], "little") >> 1
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """One scene of the plan: its nuScenes name, split, condition, seed and camera frames."""
+
+    index: int
+    split: str
+    condition: str
+    seed: int
+    has_stop: bool
+    frames: int
+
+    @property
+    def name(self) -> str:
+        return f"scene-{self.index + 1:04d}"
+
+    @property
+    def description(self) -> str:
+        """Carries the condition keywords for the nuScenes rule (must never contain 'train')."""
+        time, weather = self.condition.split("-")
+        text = f"Synthetic town, {time}, {weather}"
+        return text + (", stop-and-go" if self.has_stop else "")
+
+    @property
+    def translated(self) -> bool:
+        """Day-clear training scenes get translated night and rain images."""
+        return self.split == "train" and self.condition == DAY_CLEAR
+
+
+def plan_scenes(config: WorldConfig) -> list[SceneSpec]:
+    """Scenes in table order: day-clear train, adverse train, then val and test by condition."""
+    entries: list[tuple[str, str, bool]] = []
+    for i in range(config.train_scenes):
+        stop = config.stop_every > 0 and i % config.stop_every == config.stop_every - 1
+        entries.append(("train", DAY_CLEAR, stop))
+    adverse = (NIGHT_CLEAR, DAY_RAIN, NIGHT_RAIN)
+    entries += [("train", adverse[i % 3], False) for i in range(config.train_adverse_scenes)]
+    for split, n in (
+        ("val", config.val_scenes_per_condition),
+        ("test", config.test_scenes_per_condition),
+    ):
+        entries += [(split, cond, False) for cond in FRAME_CONDITIONS for _ in range(n)]
+    return [
+        SceneSpec(
+            i,
+            split,
+            cond,
+            derive_seed(config.seed, "scene", i),
+            stop,
+            config.frames_per_scene if split == "train" else config.eval_frames_per_scene,
+        )
+        for i, (split, cond, stop) in enumerate(entries)
+    ]
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Ego motion along the street: longitudinal position from a speed profile, gentle sway.
+
+    ``t`` is seconds since the scene's first camera frame; ``grid_t`` / ``grid_x`` sample the
+    longitudinal position finely (1 ms) and :meth:`pose` interpolates them.
+    """
+
+    grid_t: np.ndarray
+    grid_x: np.ndarray
+    sway_amp: float
+    sway_wavelength: float
+    sway_phase: float
+    wobble_amp: float
+    wobble_wavelength: float
+    wobble_phase: float
+
+    def pose(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Ego ``(x, y, yaw)`` in the scene frame at times ``t`` (float64 arrays)."""
+        x = np.interp(np.asarray(t, dtype=np.float64), self.grid_t, self.grid_x)
+        k = 2.0 * math.pi / self.sway_wavelength
+        y = EGO_LANE_Y + self.sway_amp * np.sin(k * x + self.sway_phase)
+        heading = np.arctan(self.sway_amp * k * np.cos(k * x + self.sway_phase))
+        wobble = self.wobble_amp * np.sin(
+            2 * math.pi * x / self.wobble_wavelength + self.wobble_phase
+        )
+        return x, y, heading + wobble
+
+
+def make_trajectory(rng: np.random.Generator, duration: float, has_stop: bool) -> Trajectory:
+    """Speed 5-12 m/s varying smoothly; with ``has_stop`` a stretch at standstill mid-scene."""
+    grid_t = np.arange(-0.2, duration + 0.2 + 1e-9, 1e-3)
+    base = rng.uniform(6.5, 10.5)
+    amp = rng.uniform(0.5, 1.5)
+    period = rng.uniform(3.0, 8.0)
+    phase = rng.uniform(0, 2 * math.pi)
+    speed = np.clip(base + amp * np.sin(2 * math.pi * grid_t / period + phase), 5.0, 12.0)
+    if has_stop:
+        ramp = min(1.0, 0.2 * duration)
+        hold = min(1.5, 0.3 * duration)
+        start = 0.5 * duration - hold / 2 - ramp
+        speed = speed * _stop_window(grid_t, start, ramp, hold)
+    steps = 0.5 * (speed[1:] + speed[:-1]) * np.diff(grid_t)
+    grid_x = np.concatenate([[0.0], np.cumsum(steps)])
+    grid_x -= np.interp(0.0, grid_t, grid_x)
+    return Trajectory(
+        grid_t,
+        grid_x,
+        sway_amp=rng.uniform(0.1, 0.35),
+        sway_wavelength=rng.uniform(35.0, 80.0),
+        sway_phase=rng.uniform(0, 2 * math.pi),
+        wobble_amp=math.radians(rng.uniform(0.2, 0.8)),
+        wobble_wavelength=rng.uniform(15.0, 30.0),
+        wobble_phase=rng.uniform(0, 2 * math.pi),
+    )
+
+
+def _stop_window(t: np.ndarray, start: float, ramp: float, hold: float) -> np.ndarray:
+    """1 outside the stop, cosine ramps to exactly 0 during ``hold`` seconds."""
+    w = np.ones_like(t)
+    down = (t > start) & (t < start + ramp)
+    w[down] = 0.5 + 0.5 * np.cos(math.pi * (t[down] - start) / ramp)
+    still = (t >= start + ramp) & (t <= start + ramp + hold)
+    w[still] = 0.0
+    up0 = start + ramp + hold
+    up = (t > up0) & (t < up0 + ramp)
+    w[up] = 0.5 - 0.5 * np.cos(math.pi * (t[up] - up0) / ramp)
+    return w
+
+
+@dataclass
+class SceneLayout:
+    """Geometry of one scene in the scene frame (float64 numpy; the renderer converts).
+
+    Attributes:
+        boxes: ``[Nb,6]`` axis-aligned boxes ``x0, y0, z0, x1, y1, z1``; ``box_obj`` ``[Nb]``.
+        cylinders: ``[Nc,5]`` upright capped cylinders ``cx, cy, r, z0, z1``; ``cyl_obj`` ``[Nc]``.
+        obj_material: ``[No]`` :class:`Material` per object (object 0 = ground plane).
+        obj_color: ``[No,3]`` linear base albedo; ``obj_param`` ``[No,6]`` material parameters
+            (façade: spacing, window w, window h, floor h, top z, offset; car: orientation,
+            cx, cy, length, width, 0; cylinder: cx, cy, r, 0, 0, 0); ``obj_seed`` ``[No]``.
+        lamps: ``[Nl,3]`` street-lamp light positions (real night).
+        translated_lamps: ``[Nt,3]`` the translator's own lamp positions (no geometry).
+        sun: ``[3]`` unit vector towards the sun; crosswalk_x: start of the zebra crossing.
+        scene_to_global: ``(yaw, x, y)`` of the scene frame in the global frame.
+    """
+
+    boxes: np.ndarray
+    box_obj: np.ndarray
+    cylinders: np.ndarray
+    cyl_obj: np.ndarray
+    obj_material: np.ndarray
+    obj_color: np.ndarray
+    obj_param: np.ndarray
+    obj_seed: np.ndarray
+    lamps: np.ndarray
+    translated_lamps: np.ndarray
+    sun: np.ndarray
+    crosswalk_x: float
+    scene_to_global: tuple[float, float, float]
+    trajectory: Trajectory
+    seed: int
+
+
+class _Builder:
+    """Accumulates objects; object 0 is the ground plane."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self.boxes: list[tuple[float, ...]] = []
+        self.box_obj: list[int] = []
+        self.cyls: list[tuple[float, ...]] = []
+        self.cyl_obj: list[int] = []
+        self.material: list[int] = []
+        self.color: list[tuple[float, float, float]] = []
+        self.param: list[tuple[float, ...]] = []
+        self.seeds: list[int] = []
+        self.new_object(Material.GROUND, (0.1, 0.1, 0.1))
+
+    def new_object(
+        self, material: Material, color: tuple[float, float, float], param: tuple[float, ...] = ()
+    ) -> int:
+        self.material.append(int(material))
+        self.color.append(tuple(float(c) for c in color))
+        self.param.append(tuple(float(p) for p in param) + (0.0,) * (6 - len(param)))
+        self.seeds.append(int(self.rng.integers(0, 2**31 - 1)))
+        return len(self.material) - 1
+
+    def box(
+        self, obj: int, x0: float, y0: float, z0: float, x1: float, y1: float, z1: float
+    ) -> None:
+        self.boxes.append((min(x0, x1), min(y0, y1), z0, max(x0, x1), max(y0, y1), z1))
+        self.box_obj.append(obj)
+
+    def cylinder(self, obj: int, cx: float, cy: float, r: float, z0: float, z1: float) -> None:
+        self.cyls.append((cx, cy, r, z0, z1))
+        self.cyl_obj.append(obj)
+
+
+_FACADE_COLORS = (
+    (0.45, 0.20, 0.13),
+    (0.55, 0.48, 0.36),
+    (0.40, 0.40, 0.40),
+    (0.60, 0.55, 0.45),
+    (0.30, 0.33, 0.38),
+    (0.52, 0.35, 0.25),
+    (0.62, 0.60, 0.52),
+    (0.35, 0.42, 0.36),
+)
+_CAR_COLORS = (
+    (0.70, 0.70, 0.70),
+    (0.04, 0.04, 0.05),
+    (0.50, 0.05, 0.04),
+    (0.06, 0.12, 0.40),
+    (0.35, 0.36, 0.38),
+    (0.08, 0.22, 0.10),
+    (0.75, 0.72, 0.60),
+    (0.55, 0.30, 0.05),
+)
+_SIGN_COLORS = ((0.55, 0.04, 0.03), (0.03, 0.12, 0.50), (0.70, 0.55, 0.05))
+
+
+def build_layout(spec: SceneSpec, config: WorldConfig) -> SceneLayout:
+    """The street of scene ``spec``: buildings, sidewalks, parked cars, lamps, trees, signs."""
+    rng = np.random.default_rng(spec.seed)
+    duration = (spec.frames - 1) / config.fps
+    trajectory = make_trajectory(rng, duration, spec.has_stop)
+    x_end_ego = float(trajectory.grid_x[-1])
+    x_lo = -config.lidar_max_range - 15.0
+    x_hi = x_end_ego + rng.uniform(110.0, 150.0)
+    b = _Builder(rng)
+
+    for side in (-1.0, 1.0):
+        walk = b.new_object(Material.SIDEWALK, (0.30, 0.29, 0.27))
+        b.box(
+            walk, x_lo, side * ROAD_HALF_WIDTH, 0.0, x_hi, side * SIDEWALK_OUTER_Y, SIDEWALK_HEIGHT
+        )
+        _add_buildings(b, side, x_lo, x_hi)
+        _add_backdrop(b, side, x_lo, x_hi)
+        _add_parked_cars(b, side, x_lo, x_hi)
+        _add_trees_and_signs(b, side, x_lo, x_hi)
+    lamps = _add_lamps(b, x_lo, x_hi)
+    for x0 in (x_lo - 5.0, x_hi):
+        wall = _facade_object(b, 24.0)
+        b.box(wall, x0, -36.0, 0.0, x0 + 5.0, 36.0, 24.0)
+
+    elevation = math.radians(rng.uniform(25.0, 60.0))
+    azimuth = rng.uniform(0.0, 2 * math.pi)
+    sun = np.array(
+        [
+            math.cos(elevation) * math.cos(azimuth),
+            math.cos(elevation) * math.sin(azimuth),
+            math.sin(elevation),
+        ]
+    )
+    spacing = rng.uniform(16.0, 22.0)
+    xs = np.arange(x_lo + rng.uniform(0.0, spacing), x_hi, spacing)
+    sides = np.where(np.arange(len(xs)) % 2 == 0, 1.0, -1.0) * rng.choice([-1.0, 1.0])
+    translated_lamps = np.stack([xs, sides * 5.0, np.full_like(xs, 7.0)], axis=1)
+    return SceneLayout(
+        boxes=np.array(b.boxes, dtype=np.float64),
+        box_obj=np.array(b.box_obj, dtype=np.int64),
+        cylinders=np.array(b.cyls, dtype=np.float64),
+        cyl_obj=np.array(b.cyl_obj, dtype=np.int64),
+        obj_material=np.array(b.material, dtype=np.int64),
+        obj_color=np.array(b.color, dtype=np.float64),
+        obj_param=np.array(b.param, dtype=np.float64),
+        obj_seed=np.array(b.seeds, dtype=np.int64),
+        lamps=np.array(lamps, dtype=np.float64).reshape(-1, 3),
+        translated_lamps=translated_lamps,
+        sun=sun,
+        crosswalk_x=float(rng.uniform(15.0, max(16.0, x_end_ego + 40.0))),
+        scene_to_global=(
+            float(rng.uniform(-math.pi, math.pi)),
+            float(rng.uniform(300.0, 1800.0)),
+            float(rng.uniform(300.0, 1800.0)),
+        ),
+        trajectory=trajectory,
+        seed=spec.seed,
+    )
+
+
+def _facade_object(b: _Builder, top: float) -> int:
+    rng = b.rng
+    base = np.array(_FACADE_COLORS[rng.integers(len(_FACADE_COLORS))])
+    color = np.clip(base * rng.uniform(0.8, 1.15, size=3), 0.05, 0.8)
+    spacing = rng.uniform(2.2, 3.6)
+    param = (
+        spacing,
+        rng.uniform(0.8, min(1.6, spacing - 0.6)),
+        rng.uniform(1.1, 1.7),
+        rng.uniform(2.8, 3.5),
+        top,
+        rng.uniform(0.0, spacing),
+    )
+    return b.new_object(Material.FACADE, tuple(color), param)
+
+
+def _add_buildings(b: _Builder, side: float, x_lo: float, x_hi: float) -> None:
+    rng = b.rng
+    x = x_lo
+    while x < x_hi:
+        width = rng.uniform(8.0, 22.0)
+        front = SIDEWALK_OUTER_Y + (rng.uniform(0.0, 2.5) if rng.random() < 0.5 else 0.0)
+        depth = rng.uniform(8.0, 14.0)
+        height = rng.uniform(6.0, 22.0)
+        obj = _facade_object(b, height)
+        b.box(obj, x, side * front, 0.0, x + width, side * (front + depth), height)
+        x += width + (rng.uniform(2.0, 6.0) if rng.random() < 0.35 else 0.0)
+
+
+def _add_backdrop(b: _Builder, side: float, x_lo: float, x_hi: float) -> None:
+    rng = b.rng
+    x = x_lo
+    while x < x_hi:
+        width = rng.uniform(20.0, 40.0)
+        height = rng.uniform(12.0, 30.0)
+        near = rng.uniform(27.0, 31.0)
+        b.box(
+            _facade_object(b, height), x, side * near, 0.0, x + width, side * (near + 6.0), height
+        )
+        x += width
+
+
+def _add_parked_cars(b: _Builder, side: float, x_lo: float, x_hi: float) -> None:
+    rng = b.rng
+    occupancy = rng.uniform(0.4, 0.75)
+    for x in np.arange(x_lo, x_hi, 6.0):
+        if rng.random() > occupancy:
+            continue
+        length = rng.uniform(3.8, 4.8)
+        width = rng.uniform(1.65, 1.9)
+        cx = x + 3.0 + rng.uniform(-0.5, 0.5)
+        cy = side * (PARKED_CAR_Y + rng.uniform(-0.15, 0.15))
+        color = np.array(_CAR_COLORS[rng.integers(len(_CAR_COLORS))]) * rng.uniform(0.85, 1.1)
+        orient = 1.0 if rng.random() < 0.8 else -1.0  # +1: front points along +x
+        param = (orient, cx, cy, length, width)
+        body = b.new_object(Material.CAR_BODY, tuple(np.clip(color, 0.02, 0.8)), param)
+        b.box(body, cx - length / 2, cy - width / 2, 0.12, cx + length / 2, cy + width / 2, 0.95)
+        cabin_len = length * rng.uniform(0.5, 0.6)
+        shift = -orient * 0.08 * length
+        cabin = b.new_object(
+            Material.CAR_CABIN,
+            tuple(np.clip(color, 0.02, 0.8)),
+            (orient, cx + shift, cy, cabin_len, width * 0.9),
+        )
+        b.box(
+            cabin,
+            cx + shift - cabin_len / 2,
+            cy - width * 0.45,
+            0.95,
+            cx + shift + cabin_len / 2,
+            cy + width * 0.45,
+            rng.uniform(1.35, 1.55),
+        )
+
+
+def _add_trees_and_signs(b: _Builder, side: float, x_lo: float, x_hi: float) -> None:
+    rng = b.rng
+    x = x_lo + rng.uniform(0.0, 10.0)
+    while x < x_hi:
+        if rng.random() < 0.75:
+            cy = side * rng.uniform(6.3, 6.9)
+            trunk_r = rng.uniform(0.14, 0.24)
+            crown = rng.uniform(2.0, 3.0)
+            trunk = b.new_object(
+                Material.TRUNK,
+                tuple(np.array((0.09, 0.06, 0.04)) * rng.uniform(0.8, 1.2)),
+                (x, cy, trunk_r),
+            )
+            b.cylinder(trunk, x, cy, trunk_r, 0.0, crown + 0.4)
+            radius = rng.uniform(1.2, 2.0)
+            leaves = b.new_object(
+                Material.CANOPY,
+                tuple(np.array((0.05, 0.10, 0.03)) * rng.uniform(0.7, 1.3)),
+                (x, cy, radius),
+            )
+            b.cylinder(leaves, x, cy, radius, crown, crown + rng.uniform(2.5, 4.0))
+        else:
+            cy = side * rng.uniform(5.3, 5.6)
+            pole = b.new_object(Material.POLE, (0.25, 0.26, 0.27), (x, cy, 0.05))
+            b.cylinder(pole, x, cy, 0.05, 0.0, 2.9)
+            color = _SIGN_COLORS[rng.integers(len(_SIGN_COLORS))]
+            sign = b.new_object(Material.SIGN, color, (x, cy, 0.0))
+            b.box(sign, x - 0.06, cy - 0.35, 2.2, x - 0.02, cy + 0.35, 2.9)
+        x += rng.uniform(8.0, 18.0)
+
+
+def _add_lamps(b: _Builder, x_lo: float, x_hi: float) -> list[tuple[float, float, float]]:
+    """Street lamps on one or both sides; returns the light positions under the lamp heads."""
+    rng = b.rng
+    spacing = rng.uniform(25.0, 35.0)
+    sides = ((-1.0,), (1.0,), (-1.0, 1.0))[rng.integers(3)]
+    lights = []
+    for k, side in enumerate(sides):
+        for x in np.arange(x_lo + rng.uniform(0.0, spacing) + k * spacing / 2, x_hi, spacing):
+            pole = b.new_object(Material.POLE, (0.22, 0.23, 0.25), (x, side * 5.35, 0.09))
+            b.cylinder(pole, x, side * 5.35, 0.09, 0.0, 6.05)
+            head = b.new_object(Material.LAMP_HEAD, (0.15, 0.15, 0.16))
+            b.box(head, x - 0.3, side * 4.3, 5.85, x + 0.3, side * 5.45, 6.05)
+            lights.append((float(x), side * 4.6, 5.8))
+    return lights
