@@ -10,7 +10,7 @@ TORCH_SPEC ?= torch==2.13.0
 DEMO_DIR ?= outputs/demo/$(shell date +%Y-%m-%d_%H-%M-%S)
 PYTEST_ARGS ?=
 
-.PHONY: help install demo test test-slow lint bench clean-venv
+.PHONY: help install demo bench-synthetic test test-slow lint bench clean-venv
 
 help: ## Show this help.
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z0-9_-]+:.*## / {printf "  \033[36m%-12s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -29,6 +29,18 @@ demo: install ## Generate the synthetic world, train the baseline (<=15 min on 2
 	$(PY) -m md4all.train method=baseline dataset=synthetic hydra.run.dir=$(DEMO_DIR)/train
 	$(PY) -m md4all.evaluate checkpoint=$(DEMO_DIR)/train dataset=synthetic split=val \
 		reference_constant=true hydra.run.dir=$(DEMO_DIR)/evaluate
+
+BENCH_DIR ?= outputs/bench-synthetic/$(shell date +%Y-%m-%d_%H-%M-%S)
+bench-synthetic: install ## Train baseline, md4all-AD and md4all-DD on the synthetic world (~45 min on 2 cores), compare per condition.
+	$(PY) -m md4all.train ablation=A4 dataset=synthetic hydra.run.dir=$(BENCH_DIR)/baseline
+	$(PY) -m md4all.train ablation=A10 dataset=synthetic hydra.run.dir=$(BENCH_DIR)/ad
+	$(PY) -m md4all.train ablation=A14 dataset=synthetic method.teacher=$(BENCH_DIR)/baseline \
+		hydra.run.dir=$(BENCH_DIR)/dd
+	for run in baseline ad dd; do \
+		$(PY) -m md4all.evaluate checkpoint=$(BENCH_DIR)/$$run dataset=synthetic split=val \
+			hydra.run.dir=$(BENCH_DIR)/$$run-val || exit 1; done
+	$(PY) -m md4all.report compare baseline=$(BENCH_DIR)/baseline-val md4all-AD=$(BENCH_DIR)/ad-val \
+		md4all-DD=$(BENCH_DIR)/dd-val --out $(BENCH_DIR)/table.md
 
 test: install ## Run the test suite (fast tests; < 15 min on 2 cores).
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q $(PYTEST_ARGS)

@@ -8,6 +8,7 @@ defaults:
   - dataset: synthetic
   - mixing: none
   - augmentation: none
+  - ablation: null        # one row of the paper's ablation tables, e.g. ablation=A8
   - logger: csv
   - callbacks: default
   - hydra: default

@@ -11,6 +11,9 @@ dataset:
   width: 576
   train_conditions: [day-clear]
   eval_conditions: [day-clear, day-rain, night-clear, night-rain]
+  normalization:                # the authors' nuScenes day/night statistics (spec §5.6)
+    day: [0.4130, 0.2093]
+    night: [0.1652, 0.1728]
   eval:
     min_depth: 0.1
     max_depth: 80.0
@@ -32,6 +35,7 @@ dataset:
       conditions: ${dataset.train_conditions}
       frame_ids: [0, -1, 1]
       drop_static: true
+      load_depth: false           # no training loss reads the LiDAR GT
     val:
       _target_: md4all.data.datamodule.split_reader
       reader: ${dataset.reader}

@@ -16,6 +16,9 @@ dataset:
   width: 128
   train_conditions: [day-clear]
   eval_conditions: [day-clear, day-rain, night-clear, night-rain]
+  normalization:                # STATS_PLACEHOLDER
+    day: [0.45, 0.225]
+    night: [0.1652, 0.1728]
   eval:
     min_depth: 0.1
     max_depth: 80.0
@@ -43,6 +46,7 @@ dataset:
       conditions: ${dataset.train_conditions}
       frame_ids: [0, -1, 1]
       drop_static: true
+      load_depth: false           # no training loss reads the LiDAR GT
     val:
       _target_: md4all.data.datamodule.split_reader
       reader: ${dataset.reader}
@@ -61,7 +65,7 @@ dataset:
     width: ${dataset.width}
     batch_size: 8
     eval_batch_size: 16
-    num_workers: 2
+    num_workers: 1               # the 2 cores train; one worker keeps up
     repeat: 1
     mixing: ${mixing}
     noise: ${augmentation.noise}
@@ -77,6 +81,9 @@ method:
   scheduler:
     step_size: 1000
   scheduler_interval: step
+  # With the forward-motion prior of model/small.yaml the pose net must see forward motion for
+  # both context frames: time-ordered inputs, inverted for the past frame (Monodepth2's way).
+  pose_temporal_ordering: true
 
 trainer:
   max_epochs: -1

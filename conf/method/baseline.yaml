@@ -23,6 +23,8 @@ scheduler:
   gamma: 0.5
 scheduler_interval: epoch
 flip_probability: 0.5
+# Monodepth2's time-ordered pose inputs (inverted for past frames); the authors: false.
+pose_temporal_ordering: false
 # Evaluation: metric depth (velocity gives scale); the median-scaled numbers are logged too.
 eval_min_depth: ${dataset.eval.min_depth}
 eval_max_depth: ${dataset.eval.max_depth}

@@ -28,3 +28,6 @@ sample_images_per_condition: 2
 # Teacher quirks of the authors' code: "train" BN mode (Q5); "student" normaliser (Q6).
 teacher_bn_mode: eval
 teacher_normalization: teacher
+# Ablation A11: self-supervised losses for the easy samples, distillation for the translated.
+easy_loss: null
+pose_temporal_ordering: false   # with easy_loss only

@@ -13,10 +13,14 @@ pose:
   rotation_scale: 0.01
   translation_scale: 0.01       # synthetic preset: 1.0
   translation_bias: [0.0, 0.0, 0.0]   # synthetic preset: [0, 0, -0.8] m/frame (forward motion prior)
+# Input normalisation (spec §5.6): "dataset" (0.45/0.225) or md4all's time-dependent "daytime"
+# with the dataset's day/night statistics (python -m md4all.data stats computes them).
 normalizer:
   _target_: md4all.models.normalization.InputNormalizer
   mode: dataset
   dataset_stats: [0.45, 0.225]
+  day_stats: ${dataset.normalization.day}
+  night_stats: ${dataset.normalization.night}
 
 depth_net:
   _target_: md4all.models.depth_net.DepthNet

@@ -13,10 +13,10 @@ from pathlib import Path
 import hydra
 import lightning as L
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from md4all.config import conf_dir
-from md4all.methods.build import build_module
+from md4all.methods.build import build_module, resolve_checkpoint
 from md4all.runs import claim_run_dir
 
 log = logging.getLogger(__name__)
@@ -27,8 +27,34 @@ def instantiate_group(group: DictConfig | None) -> list:
     return [instantiate(entry) for entry in (group or {}).values() if entry is not None]
 
 
+def check_inputs(cfg: DictConfig) -> None:
+    """Fail before any work when the config names a file that is missing.
+
+    Raises:
+        ValueError: a distillation method without ``method.teacher``.
+        FileNotFoundError: naming the config key and the missing path.
+    """
+    method = cfg.method
+    if "teacher" in method:
+        if OmegaConf.is_missing(method, "teacher") or method.teacher is None:
+            raise ValueError(
+                "this method distils a baseline: set method.teacher=<baseline run folder or "
+                ".ckpt> (in the ablation sweep: the A4 row's run folder)"
+            )
+        try:
+            resolve_checkpoint(method.teacher)
+        except FileNotFoundError as error:
+            raise FileNotFoundError(f"method.teacher={method.teacher}: {error}") from error
+    if cfg.get("ckpt_path") and not Path(cfg.ckpt_path).is_file():
+        raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint file")
+    weights = cfg.model.encoder.get("weights")
+    if weights and "://" not in str(weights) and not Path(weights).is_file():
+        raise FileNotFoundError(f"model.encoder.weights={weights}: no such file")
+
+
 def train(cfg: DictConfig) -> L.Trainer:
     """Fit the configured method on the configured dataset; returns the finished trainer."""
+    check_inputs(cfg)
     run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)
     log.info("run dir: %s", run_dir)
     L.seed_everything(cfg.seed, workers=True)

@@ -60,3 +60,37 @@ def test_checkpoint_hparams_rebuild_the_module(tiny_world: Path, tmp_path: Path)
         b = rebuilt.depth_net(image, ["day-clear"] * len(image))[0]
     assert torch.equal(a, b)
     assert rebuilt.loss.velocity_weight == 0.0
+
+
+def test_ad_loss_sees_translations_only_through_the_depth_input(tiny_world: Path) -> None:
+    """md4all-AD: pose inputs and loss targets are the easy frames, whatever the depth input."""
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[
+            "dataset=synthetic", "dataset.world.preset=tiny", "mixing=night", "mixing.x=1.0",
+            f"paths.data_dir={tiny_world.parents[1]}", "paths.root_dir=.", "paths.run_dir=.",
+            f"paths.cache_dir={tiny_world.parent / 'cache'}", "method.flip_probability=0.0",
+            "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=4",
+        ])
+    from hydra.utils import instantiate
+
+    torch.manual_seed(0)
+    batch = next(iter(instantiate(cfg.dataset.datamodule).train_dataloader()))
+    assert batch["is_translated"].all()
+    assert list(batch["input_condition"]) == ["night-translated"] * 4
+    module = build_module(cfg.model, cfg.method).eval()
+    with torch.no_grad():
+        fixed = module.depth_net(batch["image_input"], list(batch["input_condition"]))
+    seen: list[torch.Tensor] = []
+
+    def stub(image: torch.Tensor, conditions: list[str]) -> list[torch.Tensor]:
+        seen.append(image)
+        return fixed
+
+    module.depth_net.forward = stub  # type: ignore[method-assign]
+    noisy = dict(batch, image_input=torch.rand_like(batch["image_input"]))
+    with torch.no_grad():
+        a = module.training_losses(batch)
+        b = module.training_losses(noisy)
+    assert torch.equal(seen[1], noisy["image_input"])
+    for key in ("loss", "photometric", "smoothness", "velocity"):
+        assert torch.equal(a[key], b[key]), key

@@ -2,6 +2,7 @@
 
 Commands:
     synthetic   generate the synthetic world (nuScenes format) into ``--out``
+    stats       day/night input statistics of a dataset config for time-dependent normalisation
 """
 
 from __future__ import annotations
@@ -45,6 +46,51 @@ def _run_synthetic(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_stats(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "stats",
+        help="day/night mean and std of a dataset's frames (time-dependent normalisation)",
+        description="Compute scalar mean/std per condition group of a dataset config's split, "
+        "e.g. `python -m md4all.data stats dataset=synthetic --conditions day-clear night-clear`.",
+    )
+    p.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. dataset=nuscenes")
+    p.add_argument("--split", default="train", choices=("train", "val", "test"))
+    p.add_argument("--conditions", nargs="+", default=None,
+                   help="real conditions to include (default: the split's configured ones)")
+    p.add_argument("--translated", nargs="*", default=[],
+                   help="translation folders to include, e.g. night (counted as night)")
+    p.add_argument("--out", type=Path, default=None, help="also write the result as JSON here")
+    p.set_defaults(handler=_run_stats)
+
+
+def _run_stats(args: argparse.Namespace) -> int:
+    from hydra import compose, initialize_config_dir
+    from hydra.utils import instantiate
+
+    from md4all.config import conf_dir
+    from md4all.data.statistics import normalization_stats
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["paths.root_dir=.", "paths.run_dir=.", *args.overrides])
+    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule.prepare_data()
+    split_kwargs = {} if args.conditions is None else {"conditions": args.conditions}
+    if args.split != "train":
+        split_kwargs["frame_ids"] = [0]
+    factory = datamodule.factories[args.split]
+    from md4all.data.transforms import SampleTransform
+
+    dataset = factory(transform=SampleTransform(datamodule.height, datamodule.width),
+                      **split_kwargs)
+    stats = normalization_stats(dataset, translated=args.translated)
+    print(json.dumps(stats, indent=1))
+    for group, values in stats.items():
+        print(f"model.normalizer.{group}_stats=[{values['mean']:.4f},{values['std']:.4f}]")
+    if args.out is not None:
+        args.out.write_text(json.dumps(stats, indent=1) + "\n")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.data",
@@ -53,6 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="command")
     _add_synthetic(commands)
+    _add_stats(commands)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     return args.handler(args)

@@ -19,6 +19,8 @@ key                     type / shape                meaning
 ``INPUT_CONDITION``     str                         the condition the depth net was fed (equals
                                                     ``CONDITION`` unless translated, then e.g.
                                                     ``night-translated``); drives normalisation
+``POSE_CONDITION``      str                         the condition of the pose inputs (the real
+                                                    one unless ablation A6 translates them)
 ``IS_TRANSLATED``       bool tensor []              whether ``IMAGE_INPUT`` is a translation
 ``K`` / ``INV_K``       [4,4] float                 intrinsics at network size and inverse
 ``POSE_GT``             dict[int, [4,4]] float      key camera -> frame ``fid`` camera (velocity
@@ -36,6 +38,7 @@ IMAGE_POSE = "image_pose"
 IMAGE_INPUT = "image_input"
 CONDITION = "condition"
 INPUT_CONDITION = "input_condition"
+POSE_CONDITION = "pose_condition"
 IS_TRANSLATED = "is_translated"
 K = "K"
 INV_K = "inv_K"

@@ -35,6 +35,11 @@ def translated_label(condition: str) -> str:
     return TRANSLATED_LABELS.get(condition, f"{condition}-translated")
 
 
+def translated_path(dataroot: str | Path, condition: str, filename: str) -> Path:
+    """``<dataroot>/translated/<condition>/<filename>``: the md4all translated layout."""
+    return Path(dataroot) / "translated" / condition / filename
+
+
 class ConditionMixer:
     """Chooses, per easy item, which translation (if any) the depth net is fed.
 
@@ -48,6 +53,9 @@ class ConditionMixer:
         sequential: the authors' scheme instead (spec Q8): independent draws with these
             probabilities in the given order, a later success overriding an earlier one, e.g.
             ``{"rain": 0.5, "night": 0.33}`` -> night 33 %, rain 33.5 %, easy 33.5 %.
+        translate_pose: also feed the pose net the translated frames (ablation A6; md4all: no).
+        translate_targets: compute the losses on the translated frames (ablations A2, A6, A7;
+            md4all: no, always the easy ones). Both need translations of the context frames.
     """
 
     def __init__(
@@ -57,6 +65,8 @@ class ConditionMixer:
         source_condition: str = DAY_CLEAR,
         on_missing: str = "error",
         sequential: Mapping[str, float] | None = None,
+        translate_pose: bool = False,
+        translate_targets: bool = False,
     ) -> None:
         if on_missing not in ("error", "skip"):
             raise ValueError(f"mixing.on_missing must be 'error' or 'skip', got {on_missing!r}")
@@ -71,7 +81,14 @@ class ConditionMixer:
         self.sequential = dict(sequential) if sequential else None
         self.source_condition = source_condition
         self.on_missing = on_missing
+        self.translate_pose = translate_pose
+        self.translate_targets = translate_targets
         self.missing = 0
+
+    @property
+    def translates_context(self) -> bool:
+        """Whether the context frames are translated too (pose inputs or loss targets)."""
+        return self.translate_pose or self.translate_targets
 
     @property
     def enabled(self) -> bool:
@@ -102,7 +119,7 @@ class ConditionMixer:
         """
         if item_condition != self.source_condition:
             return None
-        path = Path(dataroot) / "translated" / condition / filename
+        path = translated_path(dataroot, condition, filename)
         try:
             return read_image(path), translated_label(condition)
         except ImageReadError:

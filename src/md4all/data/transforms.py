@@ -20,7 +20,8 @@ from torch import Tensor
 
 from md4all.data import keys
 from md4all.data.augment import HeavyNoise, RandomErasing
-from md4all.data.mixing import ConditionMixer
+from md4all.data.io import read_image
+from md4all.data.mixing import ConditionMixer, translated_path
 
 
 def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -51,9 +52,9 @@ def to_tensor_image(image: np.ndarray) -> Tensor:
 
 
 def _gray(image: Tensor) -> Tensor:
-    """ITU-R 601 luma of ``[3,H,W]`` -> ``[1,H,W]``."""
-    r, g, b = image.unbind(0)
-    return (0.299 * r + 0.587 * g + 0.114 * b).unsqueeze(0)
+    """ITU-R 601 luma of ``[...,3,H,W]`` -> ``[...,1,H,W]``."""
+    r, g, b = image.unbind(-3)
+    return (0.299 * r + 0.587 * g + 0.114 * b).unsqueeze(-3)
 
 
 @dataclass(frozen=True)
@@ -67,14 +68,20 @@ class JitterFactors:
 
 
 def apply_color_jitter(image: Tensor, f: JitterFactors) -> Tensor:
-    """Brightness -> contrast -> saturation -> hue, torchvision's maths, on ``[3,H,W]`` in [0,1]."""
+    """Brightness -> contrast -> saturation -> hue, torchvision's maths, on ``[...,3,H,W]`` in [0,1].
+
+    Stack several frames into one ``[N,3,H,W]`` tensor to jitter them with one call (faster).
+    """
     out = (image * f.brightness).clamp(0.0, 1.0)
-    out = (f.contrast * out + (1.0 - f.contrast) * _gray(out).mean()).clamp(0.0, 1.0)
+    mean_gray = _gray(out).mean(dim=(-3, -2, -1), keepdim=True)
+    out = (f.contrast * out + (1.0 - f.contrast) * mean_gray).clamp(0.0, 1.0)
     out = (f.saturation * out + (1.0 - f.saturation) * _gray(out)).clamp(0.0, 1.0)
     if f.hue != 0.0:
-        hsv = kornia.color.rgb_to_hsv(out.unsqueeze(0))
+        flat = out.reshape(-1, *out.shape[-3:])
+        hsv = kornia.color.rgb_to_hsv(flat)
         hue = torch.remainder(hsv[:, :1] + 2.0 * math.pi * f.hue, 2.0 * math.pi)
-        out = kornia.color.hsv_to_rgb(torch.cat([hue, hsv[:, 1:]], dim=1))[0].clamp(0.0, 1.0)
+        out = kornia.color.hsv_to_rgb(torch.cat([hue, hsv[:, 1:]], dim=1)).clamp(0.0, 1.0)
+        out = out.reshape(image.shape)
     return out
 
 
@@ -148,29 +155,38 @@ class SampleTransform:
         self.noise = noise
         self.erasing = erasing
 
-    def depth_input(self, item: dict, easy: Tensor) -> tuple[Tensor, str, bool]:
-        """The depth net's key-frame input before jitter, its condition label, translated?"""
+    def _translated_tensor(self, image: np.ndarray, filename: str, condition: str) -> Tensor:
+        if image.shape[:2] != (self.height, self.width):
+            raise ValueError(
+                f"translated image for {filename} ({condition}) is {image.shape[1]}x"
+                f"{image.shape[0]}, expected the network size {self.width}x{self.height} "
+                "(spec §2.9: translations are stored resized)"
+            )
+        return to_tensor_image(image)
+
+    def depth_input(self, item: dict, easy: Tensor) -> tuple[Tensor, str, str | None]:
+        """The depth net's key-frame input before jitter, its condition label, the translation."""
         condition = item[keys.CONDITION]
         if self.mixer is None:
-            return easy, condition, False
+            return easy, condition, None
         choice = self.mixer.choose()
         if choice is None:
-            return easy, condition, False
+            return easy, condition, None
         translated = self.mixer.translated_input(item[keys.DATAROOT], item[keys.FILENAME][0],
                                                  choice, condition)
         if translated is None:
-            return easy, condition, False
+            return easy, condition, None
         image, label = translated
-        if image.shape[:2] != (self.height, self.width):
-            raise ValueError(
-                f"translated image for {item[keys.FILENAME][0]} ({choice}) is "
-                f"{image.shape[1]}x{image.shape[0]}, expected the network size "
-                f"{self.width}x{self.height} (spec §2.9: translations are stored resized)"
-            )
-        tensor = to_tensor_image(image)
-        if self.erasing is not None:
-            tensor = self.erasing(tensor)
-        return tensor, label, True
+        return self._translated_tensor(image, item[keys.FILENAME][0], choice), label, choice
+
+    def translated_context(self, item: dict, choice: str, key_frame: Tensor) -> dict[int, Tensor]:
+        """All frames of ``item`` translated to ``choice`` (ablations A2/A6/A7), ``[3,H,W]`` each."""
+        frames = {0: key_frame}
+        for fid, filename in item[keys.FILENAME].items():
+            if fid != 0:
+                path = translated_path(item[keys.DATAROOT], choice, filename)
+                frames[fid] = self._translated_tensor(read_image(path), filename, choice)
+        return frames
 
     def __call__(self, item: dict) -> dict:
         frames = item[keys.IMAGE]
@@ -180,10 +196,22 @@ class SampleTransform:
             for fid, img in frames.items()
         }
         K = scale_intrinsics(item[keys.K], self.width / w0, self.height / h0)
-        depth_input, input_condition, is_translated = self.depth_input(item, images[0])
+        depth_input, input_condition, choice = self.depth_input(item, images[0])
+        is_translated = choice is not None
+        images_easy = pose_sources = images
+        if is_translated and self.mixer is not None and self.mixer.translates_context:
+            translated = self.translated_context(item, choice, depth_input)
+            pose_sources = translated if self.mixer.translate_pose else images
+            images = translated if self.mixer.translate_targets else images
+        if is_translated and self.erasing is not None:
+            depth_input = self.erasing(depth_input)
         factors = self.color_jitter.draw() if self.color_jitter is not None else JitterFactors()
-        pose_inputs = {fid: apply_color_jitter(img, factors) for fid, img in images.items()}
-        depth_input = apply_color_jitter(depth_input, factors)
+        fids = list(pose_sources)
+        shared = depth_input is pose_sources[0]  # the easy key frame: jitter it once
+        stacked = [pose_sources[fid] for fid in fids] + ([] if shared else [depth_input])
+        jittered = apply_color_jitter(torch.stack(stacked), factors).unbind(0)
+        pose_inputs = dict(zip(fids, jittered[: len(fids)], strict=True))
+        depth_input = pose_inputs[0] if shared else jittered[-1]
         if self.noise is not None and torch.rand(()).item() < self.noise.probability:
             for fid in pose_inputs:
                 pattern = self.noise.pattern(pose_inputs[fid].shape)
@@ -197,11 +225,15 @@ class SampleTransform:
             keys.IMAGE_INPUT: depth_input,
             keys.CONDITION: condition,
             keys.INPUT_CONDITION: input_condition,
+            keys.POSE_CONDITION: input_condition if pose_sources is not images_easy else condition,
             keys.IS_TRANSLATED: torch.tensor(is_translated),
             keys.K: torch.from_numpy(K).float(),
             keys.INV_K: torch.from_numpy(np.linalg.inv(K)).float(),
             keys.SAMPLE_ID: item[keys.SAMPLE_ID],
         }
+        for key in (keys.FILENAME, keys.DATAROOT):
+            if key in item:
+                sample[key] = item[key]
         if keys.POSE_GT in item:
             sample[keys.POSE_GT] = {
                 fid: torch.as_tensor(np.asarray(T), dtype=torch.float32)

@@ -83,6 +83,32 @@ def metrics_table(
     return "\n".join(lines) + "\n"
 
 
+def comparison_table(
+    runs: Mapping[str, Mapping[str, float]],
+    groups: Sequence[str] = ("day-clear", "night", "day-rain", "night-rain"),
+    metric_names: Sequence[str] = ("abs_rel", "rmse", "a1"),
+    suffix: str = "",
+) -> str:
+    """A Markdown table with one row per run and ``metric_names`` per condition group.
+
+    Args:
+        runs: run name -> flat metrics (``DepthMetrics.compute`` / ``metrics.json``).
+        groups: column groups; a group missing from a run prints ``–``.
+        metric_names: metrics shown per group (a1..a3 as percentages).
+        suffix: ``""`` for metric depth, ``"_med"`` for median-scaled.
+    """
+    header = ["method"] + [f"{g} {_HEADERS.get(n, n)}" for g in groups for n in metric_names]
+    lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
+    for name, metrics in runs.items():
+        cells = [name]
+        for group in groups:
+            for metric in metric_names:
+                value = metrics.get(f"{group}/{metric}{suffix}")
+                cells.append("–" if value is None else _format(metric, value))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_bytes_atomic(path: Path, data: bytes, *, overwrite: bool = False) -> Path:
     """Write ``data`` to ``path`` via a temporary file in the same folder and a rename.
 

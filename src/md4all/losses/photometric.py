@@ -35,11 +35,13 @@ def ssim(x: Tensor, y: Tensor, c1: float = 0.01**2, c2: float = 0.03**2) -> Tens
             f"ssim needs two [B,C,H,W] tensors of one shape, got "
             f"{list(x.shape)} and {list(y.shape)}"
         )
-    mu_x = _local_mean(x)
-    mu_y = _local_mean(y)
-    sigma_x = _local_mean(x * x) - mu_x * mu_x
-    sigma_y = _local_mean(y * y) - mu_y * mu_y
-    sigma_xy = _local_mean(x * y) - mu_x * mu_y
+    # One blur over the five stacked maps: the hot path of every training step.
+    mu_x, mu_y, mean_xx, mean_yy, mean_xy = _local_mean(
+        torch.cat([x, y, x * x, y * y, x * y], dim=1)
+    ).chunk(5, dim=1)
+    sigma_x = mean_xx - mu_x * mu_x
+    sigma_y = mean_yy - mu_y * mu_y
+    sigma_xy = mean_xy - mu_x * mu_y
     numerator = (2 * mu_x * mu_y + c1) * (2 * sigma_xy + c2)
     denominator = (mu_x * mu_x + mu_y * mu_y + c1) * (sigma_x + sigma_y + c2)
     return torch.clamp((1 - numerator / denominator) / 2, 0, 1)

@@ -15,11 +15,13 @@ from typing_extensions import override
 
 from md4all.data import keys
 from md4all.losses.distillation import DistillationLoss
+from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.methods.build import load_module
 from md4all.methods.self_supervised import (
     DepthMethod,
     OptimizerFactory,
     SchedulerFactory,
+    relative_poses,
 )
 from md4all.models.depth_net import DepthNet
 
@@ -27,6 +29,22 @@ log = logging.getLogger(__name__)
 
 TEACHER_BN_MODES = ("eval", "train")
 TEACHER_NORMALIZATIONS = ("teacher", "student")
+
+
+def select(batch: Mapping[str, Any], mask: Tensor) -> dict[str, Any]:
+    """The samples of a collated batch where ``mask`` (bool ``[B]``) is true."""
+    index = mask.nonzero().flatten().tolist()
+    out: dict[str, Any] = {}
+    for key, value in batch.items():
+        if isinstance(value, Tensor):
+            out[key] = value[mask]
+        elif isinstance(value, Mapping):
+            out[key] = select(value, mask)
+        elif isinstance(value, (list, tuple)):
+            out[key] = [value[i] for i in index]
+        else:
+            out[key] = value
+    return out
 
 
 def load_teacher_depth_net(path: str | Path) -> DepthNet:
@@ -76,8 +94,13 @@ class DayDistillation(DepthMethod, L.LightningModule):
             run in eval mode, which DD never does).
         teacher_normalization: ``"teacher"`` (its own normaliser, from its checkpoint) or
             ``"student"`` (the authors' Q6: a copy of the student's normaliser, e.g. Daytime).
-        pose_net: accepted because ``build_module`` passes one, and discarded: the authors run
-            the pose net during DD but it gets no gradient, so it changes nothing.
+        pose_net: the pose net; kept (and trained) only with ``easy_loss``. Otherwise discarded:
+            the authors run it during DD but it gets no gradient, so it changes nothing.
+        easy_loss: ablation A11: samples whose depth input is easy (not translated) are trained
+            with these self-supervised losses instead, translated ones by distillation; the
+            loss is the sample-weighted mean of the two parts. ``None``: distillation only (DD).
+        pose_temporal_ordering: the pose-input order with ``easy_loss`` (see
+            :func:`md4all.methods.self_supervised.relative_poses`).
         build_config: the model/method config as JSON, stored in checkpoints (``load_module``).
     """
 
@@ -98,6 +121,8 @@ class DayDistillation(DepthMethod, L.LightningModule):
         teacher_bn_mode: str = "eval",
         teacher_normalization: str = "teacher",
         pose_net: nn.Module | None = None,
+        easy_loss: SelfSupervisedLoss | None = None,
+        pose_temporal_ordering: bool = False,
         build_config: str | None = None,
     ) -> None:
         super().__init__()
@@ -113,9 +138,13 @@ class DayDistillation(DepthMethod, L.LightningModule):
             raise ValueError(f"teacher_normalization must be one of {TEACHER_NORMALIZATIONS}, "
                              f"got {teacher_normalization!r}")
         self.save_hyperparameters(
-            ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"]
+            ignore=["depth_net", "pose_net", "loss", "easy_loss", "optimizer", "scheduler"]
         )
-        del pose_net
+        if easy_loss is not None and pose_net is None:
+            raise ValueError("easy_loss (ablation A11) needs the pose net: pass pose_net")
+        self.pose_net = pose_net if easy_loss is not None else None
+        self.easy_loss = easy_loss
+        self.pose_temporal_ordering = pose_temporal_ordering
         self.depth_net = depth_net
         self.loss = loss
         self.teacher_path = teacher
@@ -173,16 +202,42 @@ class DayDistillation(DepthMethod, L.LightningModule):
             return teacher(batch[keys.IMAGE][0], list(batch[keys.CONDITION]))
 
     def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
-        """``{"loss", "distillation"}`` of one batch; ``"loss"`` is optimised (they are equal)."""
-        distillation = self.loss(self.predict_disparities(batch), self.teacher_disparities(batch))
-        return {"loss": distillation, "distillation": distillation}
+        """``{"loss", "distillation", ...}`` of one batch; ``"loss"`` is optimised."""
+        disps = self.predict_disparities(batch)
+        if self.easy_loss is None:
+            distillation = self.loss(disps, self.teacher_disparities(batch))
+            return {"loss": distillation, "distillation": distillation}
+        return self._hybrid_losses(batch, disps)
+
+    def _hybrid_losses(self, batch: Mapping[str, Any], disps: list[Tensor]) -> dict[str, Tensor]:
+        """A11: distillation on the translated samples, self-supervision on the easy ones."""
+        translated = batch[keys.IS_TRANSLATED].bool()
+        easy = ~translated
+        total = disps[0].new_zeros(())
+        terms: dict[str, Tensor] = {}
+        batch_size = translated.numel()
+        if translated.any():
+            teacher = self.teacher_disparities(select(batch, translated))
+            terms["distillation"] = self.loss([d[translated] for d in disps], teacher)
+            total = total + terms["distillation"] * translated.sum() / batch_size
+        if easy.any():
+            part = select(batch, easy)
+            poses = relative_poses(self.pose_net, part[keys.IMAGE_POSE],
+                                   list(part[keys.POSE_CONDITION]), self.pose_temporal_ordering)
+            ss = self.easy_loss(images=part[keys.IMAGE], disps=[d[easy] for d in disps],
+                                poses=poses, K=part[keys.K], inv_K=part[keys.INV_K],
+                                pose_gt=part.get(keys.POSE_GT))
+            terms.update({f"easy/{k}": v for k, v in ss.items() if k != "loss"})
+            total = total + ss["loss"] * easy.sum() / batch_size
+        return {"loss": total, **terms}
 
     @override
     def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
         losses = self.training_losses(batch)
         batch_size = batch[keys.IMAGE_INPUT].shape[0]
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
-        self.log("train/distillation", losses["distillation"], batch_size=batch_size)
+        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
+                      batch_size=batch_size)
         return losses["loss"]
 
     @override
@@ -203,7 +258,10 @@ class DayDistillation(DepthMethod, L.LightningModule):
 
     @override
     def configure_optimizers(self) -> Any:
-        optimizer = self.optimizer_factory([{"params": self.depth_net.parameters()}])
+        groups = [{"params": self.depth_net.parameters()}]
+        if self.pose_net is not None:
+            groups.append({"params": self.pose_net.parameters()})
+        optimizer = self.optimizer_factory(groups)
         if self.scheduler_factory is None:
             return optimizer
         scheduler = self.scheduler_factory(optimizer)
@@ -211,5 +269,8 @@ class DayDistillation(DepthMethod, L.LightningModule):
                 "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
 
     def networks(self) -> dict[str, nn.Module]:
-        """The networks a checkpoint holds, by attribute name (the student only)."""
-        return {"depth_net": self.depth_net}
+        """The networks a checkpoint holds, by attribute name (not the teacher)."""
+        nets: dict[str, nn.Module] = {"depth_net": self.depth_net}
+        if self.pose_net is not None:
+            nets["pose_net"] = self.pose_net
+        return nets

@@ -16,6 +16,7 @@ from typing_extensions import override
 
 from md4all.data import keys
 from md4all.eval.metrics import DepthMetrics
+from md4all.geometry.pose import invert_pose
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.models.depth_net import DepthNet
 from md4all.models.normalization import InputNormalizer
@@ -32,6 +33,29 @@ SchedulerFactory = Callable[..., torch.optim.lr_scheduler.LRScheduler]
 def flip_horizontally(x: Tensor) -> Tensor:
     """Mirror ``[B,C,H,W]`` left-right."""
     return torch.flip(x, dims=[-1])
+
+
+def relative_poses(pose_net: PoseNet, frames: Mapping[int, Tensor], conditions: Sequence[str],
+                   temporal_ordering: bool = False) -> dict[int, Tensor]:
+    """Key -> reference camera pose ``[B,4,4]`` for every context frame of ``frames``.
+
+    Args:
+        pose_net: ``pose_net(a, b)`` predicts the transform from camera ``a`` to camera ``b``.
+        frames: frame id -> pose input ``[B,3,H,W]``; 0 is the key frame.
+        conditions: per-sample condition labels (normalisation).
+        temporal_ordering: feed the frames in time order and invert for past frames
+            (Monodepth2), so the net always sees forward motion; ``False`` is the authors'
+            ``[key, ref]`` order for every frame (spec §6.2).
+    """
+    poses = {}
+    for fid in frames:
+        if fid == 0:
+            continue
+        if temporal_ordering and fid < 0:
+            poses[fid] = invert_pose(pose_net(frames[fid], frames[0], conditions))
+        else:
+            poses[fid] = pose_net(frames[0], frames[fid], conditions)
+    return poses
 
 
 class DepthMethod:
@@ -147,6 +171,8 @@ class SelfSupervised(DepthMethod, L.LightningModule):
         scheduler: ``f(optimizer) -> LRScheduler`` or ``None``.
         scheduler_interval: ``epoch`` (authors) or ``step``.
         flip_probability: chance that a whole batch's depth input is mirrored (spec §5.5).
+        pose_temporal_ordering: Monodepth2's time-ordered pose inputs, inverted for past frames
+            (see :func:`relative_poses`); the authors' code: ``False``.
         eval_min_depth, eval_max_depth: GT validity range of the metrics.
         eval_normalization: test-time input normalisation instead of the depth net's own
             (``None``: the net's own; ablation A15 uses ``{mode: dataset}``).
@@ -165,6 +191,7 @@ class SelfSupervised(DepthMethod, L.LightningModule):
         scheduler: SchedulerFactory | None = None,
         scheduler_interval: str = "epoch",
         flip_probability: float = 0.5,
+        pose_temporal_ordering: bool = False,
         eval_min_depth: float = 0.1,
         eval_max_depth: float = 80.0,
         eval_normalization: Mapping[str, Any] | None = None,
@@ -183,14 +210,15 @@ class SelfSupervised(DepthMethod, L.LightningModule):
         self.scheduler_factory = scheduler
         self.scheduler_interval = scheduler_interval
         self.flip_probability = flip_probability
+        self.pose_temporal_ordering = pose_temporal_ordering
         self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
                              eval_normalization)
 
     def predict_poses(self, batch: Mapping[str, Any]) -> dict[int, Tensor]:
         """Key -> reference camera pose ``[B,4,4]`` for every context frame of the batch."""
-        frames = batch[keys.IMAGE_POSE]
-        conditions = list(batch[keys.CONDITION])
-        return {fid: self.pose_net(frames[0], frames[fid], conditions) for fid in frames if fid != 0}
+        conditions = list(batch.get(keys.POSE_CONDITION, batch[keys.CONDITION]))
+        return relative_poses(self.pose_net, batch[keys.IMAGE_POSE], conditions,
+                              self.pose_temporal_ordering)
 
     def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         """All loss terms of one batch; ``"loss"`` is the total that is optimised."""

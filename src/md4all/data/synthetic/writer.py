@@ -8,7 +8,7 @@ Layout under the world root ``R`` (devkit dataroot ``R/trainval``, version ``v1.
     R/trainval/samples/CAM_FRONT/<log>__CAM_FRONT__<ts>.jpg        key frames
     R/trainval/sweeps/CAM_FRONT/<log>__CAM_FRONT__<ts>.jpg         other camera frames
     R/trainval/samples/LIDAR_TOP/<log>__LIDAR_TOP__<ts>.pcd.bin    one scan per key frame
-    R/trainval/translated/{night,rain}/samples/CAM_FRONT/<key frame basename>.jpg
+    R/trainval/translated/{night,rain}/{samples,sweeps}/CAM_FRONT/<basename>.jpg  (training frames)
     R/trainval/depth_dense/samples/CAM_FRONT/<stem>.npy            float32 [H,W] camera z, 0 = sky
     R/trainval/lidar_artifacts/samples/LIDAR_TOP/<stem>.npy        bool [N] (rain scans only)
 
@@ -204,13 +204,7 @@ def render_scene(config: WorldConfig, spec: SceneSpec, root: Path) -> SceneRecor
             config.height,
         )
         counts["key_frames" if key else "sweeps"] += 1
-        if not key:
-            continue
-        np.save(
-            root / "depth_dense" / "samples" / CAM / f"{stem}.npy",
-            view.depth.numpy().astype(np.float32),
-        )
-        if spec.translated:
+        if spec.translated:  # sweeps too: ablations A2/A6/A7 translate the context frames
             for target in TRANSLATION_TARGETS:
                 _save_jpeg(
                     root / "translated" / target / filename,
@@ -218,6 +212,12 @@ def render_scene(config: WorldConfig, spec: SceneSpec, root: Path) -> SceneRecor
                     config.jpeg_quality,
                 )
             counts["translated"] += 1
+        if not key:
+            continue
+        np.save(
+            root / "depth_dense" / "samples" / CAM / f"{stem}.npy",
+            view.depth.numpy().astype(np.float32),
+        )
         t_lidar_us = ts - lidar_lead_us
         ego_l = tuple(float(v) for v in layout.trajectory.pose((t_lidar_us - start_us) * 1e-6))
         rain = spec.condition in _RAIN
@@ -337,7 +337,8 @@ def _make_dirs(root: Path) -> None:
         f"samples/{LIDAR}",
         f"depth_dense/samples/{CAM}",
         f"lidar_artifacts/samples/{LIDAR}",
-        *(f"translated/{t}/samples/{CAM}" for t in TRANSLATION_TARGETS),
+        *(f"translated/{t}/{kind}/{CAM}" for t in TRANSLATION_TARGETS
+          for kind in ("samples", "sweeps")),
     ):
         (data / sub).mkdir(parents=True, exist_ok=True)
 

@@ -1,0 +1,74 @@
+"""Every ablation / distribution row composes and trains 2 steps on the tiny synthetic world."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from md4all.config import conf_dir
+from md4all.train import train
+
+ROWS = sorted(p.stem for p in (conf_dir() / "ablation").glob("*.yaml"))
+
+
+def _cfg(tiny_world: Path, run_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose("train", overrides=[
+            "dataset=synthetic", "dataset.world.preset=tiny", f"paths.data_dir={tiny_world.parents[1]}",
+            f"paths.root_dir={run_dir.parent}", f"paths.run_dir={run_dir}",
+            "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=2",
+            "trainer.max_steps=2", "trainer.val_check_interval=2", "trainer.enable_progress_bar=false",
+            "trainer.enable_model_summary=false", "method.sample_images_per_condition=0", *overrides,
+        ])
+
+
+def _needs_teacher(cfg) -> bool:
+    return "teacher" in cfg.method and OmegaConf.is_missing(cfg.method, "teacher")
+
+
+def test_rows_cover_the_papers_tables() -> None:
+    assert {f"A{i}" for i in range(16)} <= set(ROWS)
+    assert {"dist_70d30n", "dist_50d50n", "dist_30d70n"} <= set(ROWS)
+    assert {"robotcar_baseline", "robotcar_AD", "robotcar_DD", "robotcar_DD_no_test_norm"} <= set(ROWS)
+
+
+@pytest.fixture(scope="module")
+def teacher(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("ablations") / "A4"
+    train(_cfg(tiny_world, run_dir, "ablation=A4"))
+    return run_dir
+
+
+@pytest.mark.parametrize("row", ROWS)
+def test_row_trains_two_steps(row: str, tiny_world: Path, teacher: Path, tmp_path: Path) -> None:
+    run_dir = tmp_path / row
+    cfg = _cfg(tiny_world, run_dir, f"ablation={row}")
+    if _needs_teacher(cfg):
+        cfg = _cfg(tiny_world, run_dir, f"ablation={row}", f"method.teacher={teacher}")
+    trainer = train(cfg)
+    assert trainer.global_step == 2
+    assert (run_dir / "checkpoints" / "last.ckpt").is_file()
+    assert "val/day-clear/abs_rel" in trainer.callback_metrics
+
+
+def test_rows_encode_their_recipe(tiny_world: Path, tmp_path: Path) -> None:
+    a6 = _cfg(tiny_world, tmp_path / "a", "ablation=A6")
+    assert a6.mixing.translate_pose and a6.mixing.translate_targets
+    assert a6.model.normalizer.mode == "daytime" and a6.augmentation.noise.probability == 0.5
+    a9 = _cfg(tiny_world, tmp_path / "b", "ablation=A9")
+    assert a9.model.normalizer.mode == "dataset" and a9.mixing.conditions == ["night"]
+    a15 = _cfg(tiny_world, tmp_path / "c", "ablation=A15", "method.teacher=x")
+    assert a15.method.eval_normalization.mode == "dataset"
+    assert a15.mixing.conditions == ["night", "rain"]
+    assert _cfg(tiny_world, tmp_path / "d", "ablation=A0").method.loss.velocity_weight == 0.0
+
+
+def test_distillation_row_without_teacher_fails_early(tiny_world: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="method.teacher"):
+        train(_cfg(tiny_world, tmp_path / "run", "ablation=A14"))
+    assert not (tmp_path / "run").exists()  # nothing was started
+    with pytest.raises(FileNotFoundError, match="method.teacher=/no/such"):
+        train(_cfg(tiny_world, tmp_path / "run", "ablation=A14", "method.teacher=/no/such"))
