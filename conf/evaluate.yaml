@@ -2,6 +2,7 @@
 defaults:
   - _self_
   - paths: default
+  - profile: default
   - model: resnet18        # replaced by the model stored in the checkpoint
   - method: baseline       # replaced by the method stored in the checkpoint
   - trainer: default

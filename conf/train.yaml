@@ -2,6 +2,7 @@
 defaults:
   - _self_
   - paths: default
+  - profile: default
   - model: resnet18
   - method: baseline
   - trainer: default

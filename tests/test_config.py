@@ -79,3 +79,15 @@ def test_dataset_presets_override_the_trainer_defaults() -> None:
     cfg = _compose("dataset=synthetic")
     assert cfg.trainer.check_val_every_n_epoch is None and cfg.trainer.max_steps == 2400
     assert cfg.method.scheduler_interval == "step"
+
+
+def test_official_profile_switches_every_quirk() -> None:
+    default = _compose("dataset=nuscenes", "method=dd", "method.teacher=x", "mixing=night_rain")
+    official = _compose("dataset=nuscenes", "method=dd", "method.teacher=x", "mixing=night_rain",
+                        "profile=official")
+    assert default.dataset.reader.intrinsics == "per_sample"
+    assert official.dataset.reader.intrinsics == "first"
+    assert official.dataset.reader.lidar_collision == "last"
+    assert (default.method.teacher_bn_mode, official.method.teacher_bn_mode) == ("eval", "train")
+    assert official.method.teacher_normalization == "student"
+    assert official.mixing.official_order and not default.mixing.official_order

@@ -22,8 +22,8 @@ dataset:
     _partial_: true
     root: ${dataset.root}
     cache_dir: ${paths.cache_dir}/nuscenes
-    intrinsics: per_sample        # profile=official: first (spec Q1)
-    lidar_collision: nearest      # profile=official: last (spec Q16)
+    intrinsics: ${profile.intrinsics}
+    lidar_collision: ${profile.lidar_collision}
   datamodule:
     _target_: md4all.data.datamodule.DepthDataModule
     prepare: null

@@ -16,9 +16,12 @@ dataset:
   width: 128
   train_conditions: [day-clear]
   eval_conditions: [day-clear, day-rain, night-clear, night-rain]
-  normalization:                # STATS_PLACEHOLDER
-    day: [0.45, 0.225]
-    night: [0.1652, 0.1728]
+  # Day/night statistics of the default world's training split, all conditions (time-dependent
+  # normalisation): python -m md4all.data stats dataset=synthetic --conditions day-clear
+  #   day-rain night-clear night-rain
+  normalization:
+    day: [0.4066, 0.2178]
+    night: [0.1089, 0.1105]
   eval:
     min_depth: 0.1
     max_depth: 80.0
@@ -28,8 +31,8 @@ dataset:
     root: ${dataset.root}
     version: trainval
     cache_dir: ${paths.cache_dir}/synthetic
-    intrinsics: per_sample
-    lidar_collision: nearest
+    intrinsics: ${profile.intrinsics}
+    lidar_collision: ${profile.lidar_collision}
   datamodule:
     _target_: md4all.data.datamodule.DepthDataModule
     prepare:

@@ -5,7 +5,7 @@ _target_: md4all.methods.distillation.DayDistillation
 teacher: ???
 loss:
   _target_: md4all.losses.distillation.DistillationLoss
-  space: disparity              # authors' code (Q4); "depth" = the paper's Eq. 1
+  space: ${profile.distillation_space}   # disparity (authors' code, Q4) or depth (paper Eq. 1)
   scales: null                  # every decoder scale, each at its native resolution
 optimizer:
   _target_: torch.optim.Adam
@@ -26,8 +26,8 @@ eval_normalization: null
 monitor: val/night/abs_rel
 sample_images_per_condition: 2
 # Teacher quirks of the authors' code: "train" BN mode (Q5); "student" normaliser (Q6).
-teacher_bn_mode: eval
-teacher_normalization: teacher
+teacher_bn_mode: ${profile.teacher_bn_mode}
+teacher_normalization: ${profile.teacher_normalization}
 # Ablation A11: self-supervised losses for the easy samples, distillation for the translated.
 easy_loss: null
 pose_temporal_ordering: false   # with easy_loss only

@@ -47,6 +47,11 @@ class TestProportions:
         assert counts["night"] / 30000 == pytest.approx(0.33, abs=0.015)
         assert counts["rain"] / 30000 == pytest.approx(0.335, abs=0.015)
 
+    def test_official_order_switch(self) -> None:
+        official = ConditionMixer(["night", "rain"], official_order=True)
+        assert official.sequential == {"rain": 0.5, "night": 0.33}
+        assert ConditionMixer(["night"], official_order=True).sequential is None
+
     def test_bad_settings(self) -> None:
         with pytest.raises(ValueError, match="mixing.x"):
             ConditionMixer(["night"], x=1.5)
@@ -67,10 +72,11 @@ def dataset(tmp_path: Path) -> NuScenesDepth:
                        cache_dir=tmp_path / "cache")
     rng = np.random.default_rng(0)
     for i in range(len(ds)):
-        name = ds[i][keys.FILENAME][0]
-        for condition, level in (("night", 10), ("rain", 120)):
-            img = np.full((H, W, 3), level, np.uint8) + rng.integers(0, 5, (H, W, 3), dtype=np.uint8)
-            write_image_atomic(info["dataroot"] / "translated" / condition / name, img)
+        for name in ds[i][keys.FILENAME].values():  # key frames and their context sweeps
+            for condition, level in (("night", 10), ("rain", 120)):
+                noise = rng.integers(0, 5, (H, W, 3), dtype=np.uint8)
+                img = np.full((H, W, 3), level, np.uint8) + noise
+                write_image_atomic(info["dataroot"] / "translated" / condition / name, img)
     return ds
 
 
@@ -94,6 +100,17 @@ class TestMixedSamples:
         for fid in (0, -1, 1):
             assert torch.equal(mixed[keys.IMAGE][fid], easy[keys.IMAGE][fid])
             assert torch.equal(mixed[keys.IMAGE_POSE][fid], easy[keys.IMAGE_POSE][fid])
+
+    @pytest.mark.parametrize(("pose", "targets"), [(True, True), (False, True), (True, False)])
+    def test_ablation_switches_translate_context_frames(self, dataset: NuScenesDepth, pose: bool,
+                                                        targets: bool) -> None:
+        item = dataset[0]
+        mixer = ConditionMixer(["night"], x=1.0, translate_pose=pose, translate_targets=targets)
+        sample = SampleTransform(H, W, mixer=mixer)(item)
+        for fid in (0, -1, 1):
+            assert (sample[keys.IMAGE_POSE][fid].mean() < 0.1) == pose
+            assert (sample[keys.IMAGE][fid].mean() < 0.1) == targets
+        assert sample[keys.POSE_CONDITION] == ("night-translated" if pose else "day-clear")
 
     def test_missing_translation_is_an_error_naming_it(self, dataset: NuScenesDepth) -> None:
         item = dataset[0]

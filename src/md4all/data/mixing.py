@@ -30,6 +30,10 @@ TRANSLATED_LABELS: dict[str, str] = {
 }
 
 
+# The authors' nuScenes pipeline: RainTranslation(p 0.5) then NightTranslation(p 0.33) (spec §2.9).
+AUTHORS_NIGHT_RAIN_ORDER: dict[str, float] = {"rain": 0.5, "night": 0.33}
+
+
 def translated_label(condition: str) -> str:
     """``night`` -> ``night-translated``; an unknown name ``c`` -> ``c-translated``."""
     return TRANSLATED_LABELS.get(condition, f"{condition}-translated")
@@ -53,6 +57,9 @@ class ConditionMixer:
         sequential: the authors' scheme instead (spec Q8): independent draws with these
             probabilities in the given order, a later success overriding an earlier one, e.g.
             ``{"rain": 0.5, "night": 0.33}`` -> night 33 %, rain 33.5 %, easy 33.5 %.
+        official_order: reproduce the authors' nuScenes mixing (spec Q8) when the conditions are
+            night and rain: rain drawn with p = 0.5, then night with p = 0.33 overriding it (for
+            any other conditions the equal split is what their code does too).
         translate_pose: also feed the pose net the translated frames (ablation A6; md4all: no).
         translate_targets: compute the losses on the translated frames (ablations A2, A6, A7;
             md4all: no, always the easy ones). Both need translations of the context frames.
@@ -65,9 +72,12 @@ class ConditionMixer:
         source_condition: str = DAY_CLEAR,
         on_missing: str = "error",
         sequential: Mapping[str, float] | None = None,
+        official_order: bool = False,
         translate_pose: bool = False,
         translate_targets: bool = False,
     ) -> None:
+        if official_order and not sequential and sorted(conditions) == ["night", "rain"]:
+            sequential = AUTHORS_NIGHT_RAIN_ORDER
         if on_missing not in ("error", "skip"):
             raise ValueError(f"mixing.on_missing must be 'error' or 'skip', got {on_missing!r}")
         self.conditions = list(sequential) if sequential else list(conditions)

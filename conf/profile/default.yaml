@@ -1,0 +1,10 @@
+# Corrected behaviour where the authors' code has a quirk (spec §15). profile=official reproduces
+# their code instead, so their checkpoints evaluate to the published numbers. Every key can also
+# be set on its own (e.g. profile.intrinsics=first).
+name: default
+intrinsics: per_sample          # Q1 nuScenes K: per-sample calibration (official: first)
+lidar_collision: nearest        # Q16 nuScenes GT pixel collisions: z-buffer (official: last)
+teacher_bn_mode: eval           # Q5 DD teacher BatchNorm (official: train)
+teacher_normalization: teacher  # Q6 DD teacher normaliser: its own (official: student)
+distillation_space: disparity   # Q4 the authors' code; the paper's Eq. 1 is "depth"
+mixing_official_order: false    # Q8 equal split (official: rain p=0.5, then night p=0.33)
