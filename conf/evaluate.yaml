@@ -4,10 +4,10 @@ defaults:
   - paths: default
   - profile: default
   - model: resnet18        # replaced by the model stored in the checkpoint
+  - mixing: none           # evaluation never mixes; the group only completes the dataset config
   - method: baseline       # replaced by the method stored in the checkpoint
   - trainer: default
   - dataset: synthetic
-  - mixing: none           # evaluation never mixes; the group only completes the dataset config
   - augmentation: none
   - logger: none
   - callbacks: none

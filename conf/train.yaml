@@ -4,10 +4,10 @@ defaults:
   - paths: default
   - profile: default
   - model: resnet18
+  - mixing: none
   - method: baseline
   - trainer: default
   - dataset: synthetic
-  - mixing: none
   - augmentation: none
   - ablation: null        # one row of the paper's ablation tables, e.g. ablation=A8
   - logger: csv

@@ -21,12 +21,12 @@ def _cfg(tiny_world: Path, run_dir: Path, *overrides: str):
             f"paths.root_dir={run_dir.parent}", f"paths.run_dir={run_dir}",
             "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=2",
             "trainer.max_steps=2", "trainer.val_check_interval=2", "trainer.enable_progress_bar=false",
-            "trainer.enable_model_summary=false", "method.sample_images_per_condition=0", *overrides,
+            "+trainer.enable_model_summary=false", "method.sample_images_per_condition=0", *overrides,
         ])
 
 
 def _needs_teacher(cfg) -> bool:
-    return "teacher" in cfg.method and OmegaConf.is_missing(cfg.method, "teacher")
+    return "teacher" in cfg.method.keys() and OmegaConf.is_missing(cfg.method, "teacher")
 
 
 def test_rows_cover_the_papers_tables() -> None:

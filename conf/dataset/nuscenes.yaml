@@ -6,6 +6,7 @@ defaults:
 
 dataset:
   name: nuscenes
+  translations: [night, rain]   # folders under translated/ (mixing=dataset uses them all)
   root: ${paths.data_dir}/nuscenes
   height: 320
   width: 576

@@ -7,6 +7,7 @@ defaults:
 
 dataset:
   name: synthetic
+  translations: [night, rain]   # folders under translated/ (mixing=dataset uses them all)
   world:
     preset: default
     seed: 0

@@ -8,3 +8,6 @@ teacher_bn_mode: eval           # Q5 DD teacher BatchNorm (official: train)
 teacher_normalization: teacher  # Q6 DD teacher normaliser: its own (official: student)
 distillation_space: disparity   # Q4 the authors' code; the paper's Eq. 1 is "depth"
 mixing_official_order: false    # Q8 equal split (official: rain p=0.5, then night p=0.33)
+robotcar_intrinsics_height: cropped  # Q2 RobotCar K row 1 scaled by 320/768 (official: 320/960)
+robotcar_filter_full_image: false    # Q13 filter means over the cropped image (official: full)
+robotcar_sdk_interpolation: false    # A.9/A.10 interpolated VO, scan k at pose k (official: SDK)

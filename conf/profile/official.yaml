@@ -9,3 +9,6 @@ teacher_bn_mode: train
 teacher_normalization: student
 distillation_space: disparity
 mixing_official_order: true
+robotcar_intrinsics_height: official
+robotcar_filter_full_image: true
+robotcar_sdk_interpolation: true

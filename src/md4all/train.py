@@ -35,7 +35,7 @@ def check_inputs(cfg: DictConfig) -> None:
         FileNotFoundError: naming the config key and the missing path.
     """
     method = cfg.method
-    if "teacher" in method:
+    if "teacher" in method.keys():  # `in method` is False for a missing (???) value
         if OmegaConf.is_missing(method, "teacher") or method.teacher is None:
             raise ValueError(
                 "this method distils a baseline: set method.teacher=<baseline run folder or "

@@ -3,6 +3,7 @@
 Commands:
     synthetic   generate the synthetic world (nuScenes format) into ``--out``
     stats       day/night input statistics of a dataset config for time-dependent normalisation
+    robotcar    ``robotcar prepare --root DIR``: RGB, depth/pose GT and filter of Oxford RobotCar
 """
 
 from __future__ import annotations
@@ -91,6 +92,57 @@ def _run_stats(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_robotcar(commands: argparse._SubParsersAction) -> None:
+    from md4all.data.robotcar.formats import DAY_SCENE, NIGHT_SCENE
+
+    robotcar = commands.add_parser("robotcar", help="Oxford RobotCar tools")
+    actions = robotcar.add_subparsers(dest="action", required=True, metavar="action")
+    p = actions.add_parser(
+        "prepare",
+        help="demosaic/undistort images, depth and pose GT, train filter (resumable)",
+        description="Prepare the RobotCar scenes under --root (written beside the raw data; "
+        "finished outputs are skipped, so an interrupted run resumes).",
+    )
+    p.add_argument("--root", type=Path, required=True, help="RobotCar dataset root")
+    p.add_argument("--scenes", nargs="+", default=[DAY_SCENE, NIGHT_SCENE])
+    p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--skip-bad", action="store_true",
+                   help="skip corrupt images/scans (counted) instead of failing")
+    p.add_argument("--profile", choices=("default", "official"), default="default",
+                   help="official: the SDK's interpolation bugs and the full-image filter means "
+                   "(the authors' ground truth, spec A.9-A.10, Q13)")
+    p.add_argument("--static-threshold", type=float, default=1e-3,
+                   help="static frame: VO translation to a neighbour below this (m)")
+    p.set_defaults(handler=_run_robotcar_prepare)
+
+
+def _run_robotcar_prepare(args: argparse.Namespace) -> int:
+    from md4all.data.io import ImageReadError
+    from md4all.data.robotcar.formats import (
+        RobotCarFormatError,
+        RobotCarLayoutError,
+        ScanReadError,
+    )
+    from md4all.data.robotcar.prepare import prepare
+
+    official = args.profile == "official"
+    start = time.perf_counter()
+    try:
+        report = prepare(args.root, args.scenes, workers=args.workers, skip_bad=args.skip_bad,
+                         sdk_interpolation=official, filter_full_image=official,
+                         static_threshold=args.static_threshold)
+    except (RobotCarLayoutError, RobotCarFormatError, ImageReadError, ScanReadError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    for message in report.bad:
+        print(f"skipped bad input: {message}", file=sys.stderr)
+    print(f"robotcar prepare: {args.root} ({time.perf_counter() - start:.1f} s)")
+    print(json.dumps(dict(sorted(report.counts.items())), indent=1))
+    if args.skip_bad:
+        print(f"skipped {len(report.bad)} bad inputs")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.data",
@@ -100,6 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True, metavar="command")
     _add_synthetic(commands)
     _add_stats(commands)
+    _add_robotcar(commands)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     return args.handler(args)

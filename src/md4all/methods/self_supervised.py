@@ -125,6 +125,8 @@ class DepthMethod:
 
     def _collect_samples(self, image: Tensor, disp: Tensor, gt: Tensor,
                          conditions: Sequence[str]) -> None:
+        if self.sample_images_per_condition <= 0:
+            return
         for i, condition in enumerate(conditions):
             rows = self._samples.setdefault(condition, [])
             if len(rows) < self.sample_images_per_condition:
