@@ -7,7 +7,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.md4all-installed
 TORCH_SPEC ?= torch==2.13.0
-DEMO_DIR ?= outputs/demo/$(shell date +%Y-%m-%d_%H-%M-%S)
+STAMP_NOW := $(shell date +%Y-%m-%d_%H-%M-%S)
+DEMO_DIR ?= outputs/demo/$(STAMP_NOW)
 PYTEST_ARGS ?=
 
 .PHONY: help install demo bench-synthetic test test-slow lint bench clean-venv
@@ -30,7 +31,7 @@ demo: install ## Generate the synthetic world, train the baseline (<=15 min on 2
 	$(PY) -m md4all.evaluate checkpoint=$(DEMO_DIR)/train dataset=synthetic split=val \
 		reference_constant=true hydra.run.dir=$(DEMO_DIR)/evaluate
 
-BENCH_DIR ?= outputs/bench-synthetic/$(shell date +%Y-%m-%d_%H-%M-%S)
+BENCH_DIR ?= outputs/bench-synthetic/$(STAMP_NOW)
 bench-synthetic: install ## Train baseline, md4all-AD and md4all-DD on the synthetic world (~45 min on 2 cores), compare per condition.
 	$(PY) -m md4all.train ablation=A4 dataset=synthetic hydra.run.dir=$(BENCH_DIR)/baseline
 	$(PY) -m md4all.train ablation=A10 dataset=synthetic hydra.run.dir=$(BENCH_DIR)/ad

@@ -69,16 +69,24 @@ def synthetic_batch(batch: int, height: int, width: int) -> dict:
     }
 
 
-def run(height: int, width: int, batch: int, repeats: int, overrides: list[str]) -> str:
+def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
+        channels_last: bool = False) -> str:
     """Measure everything; returns a Markdown table."""
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
                                           "paths.run_dir=.", *overrides])
     module = build_module(cfg.model, cfg.method)
+    if channels_last:
+        module = module.to(memory_format=torch.channels_last)
     module.train()
     optimizer = module.configure_optimizers()
     optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
     data = synthetic_batch(batch, height, width)
+    if channels_last:
+        data[keys.IMAGE] = {k: v.contiguous(memory_format=torch.channels_last)
+                            for k, v in data[keys.IMAGE].items()}
+        data[keys.IMAGE_POSE] = data[keys.IMAGE]
+        data[keys.IMAGE_INPUT] = data[keys.IMAGE][0]
 
     def train_step() -> None:
         optimizer.zero_grad(set_to_none=True)
@@ -92,7 +100,7 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str])
     def infer() -> None:
         depth_net(image, conditions)
 
-    peak = matmul_peak_gflops()
+    peak_before = matmul_peak_gflops()
     rows = []
     for name, fn in (("training step", train_step), ("depth inference", infer)):
         if name == "training step":
@@ -100,15 +108,17 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str])
         flops = count_flops(fn)
         seconds = median_seconds(fn, repeats)
         gflops = flops / seconds / 1e9
+        peak = max(peak_before, matmul_peak_gflops())
         rows.append(f"| {name} | {seconds * 1e3:.1f} ms | {flops / 1e9:.2f} | {gflops:.1f} | "
-                    f"{100 * gflops / peak:.0f} % |")
+                    f"{peak:.0f} | {100 * gflops / peak:.0f} % |")
         depth_net.eval()
     header = [
         f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads, "
-        f"matmul peak {peak:.1f} GFLOP/s",
+        f"{'channels_last' if channels_last else 'NCHW'}; each fraction uses the best 2048² "
+        f"matmul GFLOP/s measured before and right after that row",
         "",
-        "| what | time | GFLOP | GFLOP/s | of matmul peak |",
-        "|---|---:|---:|---:|---:|",
+        "| what | time | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     return "\n".join(header + rows)
 
@@ -119,9 +129,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--width", type=int, default=576)
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--channels-last", action="store_true",
+                        help="networks and inputs in channels_last memory format")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
     args = parser.parse_args(argv)
-    print(run(args.height, args.width, args.batch, args.repeats, args.overrides))
+    print(run(args.height, args.width, args.batch, args.repeats, args.overrides,
+              args.channels_last))
 
 
 if __name__ == "__main__":
