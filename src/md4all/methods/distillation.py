@@ -8,7 +8,6 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import lightning as L
 import torch
 from torch import Tensor, nn
 from typing_extensions import override
@@ -63,7 +62,7 @@ def load_teacher_depth_net(path: str | Path) -> DepthNet:
     return depth_net
 
 
-class DayDistillation(DepthMethod, L.LightningModule):
+class DayDistillation(DepthMethod):
     """Train a depth net only by matching a frozen teacher's disparities (md4all-DD).
 
     The student sees the depth input (``IMAGE_INPUT``: easy or translated, augmented, batch-flipped
@@ -230,43 +229,6 @@ class DayDistillation(DepthMethod, L.LightningModule):
             terms.update({f"easy/{k}": v for k, v in ss.items() if k != "loss"})
             total = total + ss["loss"] * easy.sum() / batch_size
         return {"loss": total, **terms}
-
-    @override
-    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
-        losses = self.training_losses(batch)
-        batch_size = batch[keys.IMAGE_INPUT].shape[0]
-        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
-        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
-                      batch_size=batch_size)
-        return losses["loss"]
-
-    @override
-    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self.evaluate_batch(batch, self.val_metrics)
-
-    @override
-    def on_validation_epoch_end(self) -> None:
-        self.finish_evaluation(self.val_metrics, "val")
-
-    @override
-    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self.evaluate_batch(batch, self.test_metrics)
-
-    @override
-    def on_test_epoch_end(self) -> None:
-        self.test_results = self.finish_evaluation(self.test_metrics, "test")
-
-    @override
-    def configure_optimizers(self) -> Any:
-        groups = [{"params": self.depth_net.parameters()}]
-        if self.pose_net is not None:
-            groups.append({"params": self.pose_net.parameters()})
-        optimizer = self.optimizer_factory(groups)
-        if self.scheduler_factory is None:
-            return optimizer
-        scheduler = self.scheduler_factory(optimizer)
-        return {"optimizer": optimizer,
-                "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
 
     def networks(self) -> dict[str, nn.Module]:
         """The networks a checkpoint holds, by attribute name (not the teacher)."""

@@ -58,16 +58,27 @@ def relative_poses(pose_net: PoseNet, frames: Mapping[int, Tensor], conditions: 
     return poses
 
 
-class DepthMethod:
+class DepthMethod(L.LightningModule):
     """What every md4all depth method shares: the (flipped) training forward and evaluation.
 
-    Mixed into the LightningModules, which set ``self.depth_net`` and ``self.flip_probability``
-    and call :meth:`init_evaluation` in their ``__init__``.
+    The base LightningModule of the methods, which set ``depth_net``,
+    ``flip_probability`` and the optimiser/scheduler factories, call :meth:`init_evaluation`, and
+    implement :meth:`training_losses` and :meth:`networks`.
     """
 
     depth_net: DepthNet
     flip_probability: float
-    training: bool
+    optimizer_factory: OptimizerFactory
+    scheduler_factory: SchedulerFactory | None
+    scheduler_interval: str
+
+    def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        """All loss terms of one batch; ``"loss"`` is the total that is optimised."""
+        raise NotImplementedError
+
+    def networks(self) -> dict[str, nn.Module]:
+        """The trained networks, by attribute name (one optimiser group each)."""
+        raise NotImplementedError
 
     def init_evaluation(self, min_depth: float, max_depth: float, sample_images_per_condition: int,
                         normalization: Mapping[str, Any] | None = None) -> None:
@@ -99,6 +110,43 @@ class DepthMethod:
             yield
         finally:
             self.depth_net.normalizer = own
+
+    # Lightning hooks shared by every method: they rely on ``training_losses`` and ``networks``.
+    @override
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+        losses = self.training_losses(batch)
+        batch_size = batch[keys.IMAGE_INPUT].shape[0]
+        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
+        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
+                      batch_size=batch_size)
+        return losses["loss"]
+
+    @override
+    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self.evaluate_batch(batch, self.val_metrics)
+
+    @override
+    def on_validation_epoch_end(self) -> None:
+        self.finish_evaluation(self.val_metrics, "val")
+
+    @override
+    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
+        self.evaluate_batch(batch, self.test_metrics)
+
+    @override
+    def on_test_epoch_end(self) -> None:
+        self.test_results = self.finish_evaluation(self.test_metrics, "test")
+
+    @override
+    def configure_optimizers(self) -> Any:
+        """One optimiser group per trained network (spec §9: depth and pose, same lr)."""
+        groups = [{"params": net.parameters()} for net in self.networks().values()]
+        optimizer = self.optimizer_factory(groups)
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer)
+        return {"optimizer": optimizer,
+                "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
 
     def predict_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
         """Depth-net disparities of the depth input, per scale ``[B,1,h,w]``.
@@ -159,7 +207,7 @@ class DepthMethod:
         save_depth_grid(out, rows, row_labels=labels, col_labels=["input", "prediction", "LiDAR GT"])
 
 
-class SelfSupervised(DepthMethod, L.LightningModule):
+class SelfSupervised(DepthMethod):
     """Monodepth2-style training of a depth and a pose network (spec §8, §9).
 
     ``method=baseline`` (velocity weight 0.02, metric scale), ``method=md2`` (no velocity,
@@ -232,44 +280,6 @@ class SelfSupervised(DepthMethod, L.LightningModule):
             inv_K=batch[keys.INV_K],
             pose_gt=batch.get(keys.POSE_GT),
         )
-
-    @override
-    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
-        losses = self.training_losses(batch)
-        batch_size = batch[keys.IMAGE_INPUT].shape[0]
-        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
-        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
-                      batch_size=batch_size)
-        return losses["loss"]
-
-    @override
-    def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self.evaluate_batch(batch, self.val_metrics)
-
-    @override
-    def on_validation_epoch_end(self) -> None:
-        self.finish_evaluation(self.val_metrics, "val")
-
-    @override
-    def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self.evaluate_batch(batch, self.test_metrics)
-
-    @override
-    def on_test_epoch_end(self) -> None:
-        self.test_results = self.finish_evaluation(self.test_metrics, "test")
-
-    def trainable_parameter_groups(self) -> list[dict[str, Any]]:
-        """One optimiser group per network (spec §9: depth and pose, same lr)."""
-        return [{"params": self.depth_net.parameters()}, {"params": self.pose_net.parameters()}]
-
-    @override
-    def configure_optimizers(self) -> Any:
-        optimizer = self.optimizer_factory(self.trainable_parameter_groups())
-        if self.scheduler_factory is None:
-            return optimizer
-        scheduler = self.scheduler_factory(optimizer)
-        return {"optimizer": optimizer,
-                "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
 
     def networks(self) -> dict[str, nn.Module]:
         """The networks a checkpoint holds, by attribute name."""

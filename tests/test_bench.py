@@ -1,0 +1,24 @@
+"""The benchmark runs and reports FLOPs, time and the fraction of the matmul peak."""
+
+from __future__ import annotations
+
+import re
+
+from md4all.bench import count_flops, run
+
+
+def test_bench_table_on_a_tiny_input() -> None:
+    table = run(64, 128, 1, repeats=1, overrides=["model=small"])
+    rows = [line for line in table.splitlines() if line.startswith("| training step") or
+            line.startswith("| depth inference")]
+    assert len(rows) == 2
+    for row in rows:
+        gflop = float(row.split("|")[3])
+        assert gflop > 0 and re.search(r"\d+ % \|$", row)
+
+
+def test_flop_counter_counts_a_matmul() -> None:
+    import torch
+
+    a, b = torch.ones(8, 16), torch.ones(16, 4)
+    assert count_flops(lambda: a @ b) == 2 * 8 * 16 * 4
