@@ -12,7 +12,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from md4all.eval.results import comparison_table, write_bytes_atomic
+from md4all.data.io import write_bytes_atomic
+from md4all.eval.results import comparison_table
 
 
 def read_metrics(folder: Path) -> dict[str, float]:
@@ -33,7 +34,7 @@ def compare(runs: Sequence[str], out: Path | None, suffix: str = "") -> str:
         parsed[name] = read_metrics(Path(folder))
     table = comparison_table(parsed, suffix=suffix)
     if out is not None:
-        write_bytes_atomic(out, table.encode())
+        write_bytes_atomic(out, table.encode(), overwrite=False)
     return table
 
 

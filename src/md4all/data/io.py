@@ -80,8 +80,16 @@ def read_image(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+def write_bytes_atomic(path: str | Path, data: bytes, *, overwrite: bool = True) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename,
+    so a reader (or a killed writer) never sees a partial file.
+
+    Raises:
+        FileExistsError: ``path`` exists and ``overwrite`` is False.
+    """
+    path = Path(path)
+    if not overwrite and path.exists():
+        raise FileExistsError(f"{path} exists; refusing to overwrite (pass overwrite=True)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -91,6 +99,7 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return path
 
 
 def write_image_atomic(path: str | Path, rgb: np.ndarray, jpeg_quality: int = 95) -> None:
@@ -106,7 +115,7 @@ def write_image_atomic(path: str | Path, rgb: np.ndarray, jpeg_quality: int = 95
     ok, buf = cv2.imencode(path.suffix, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
     if not ok:
         raise ValueError(f"{path}: OpenCV cannot encode an image with suffix {path.suffix!r}")
-    _atomic_write_bytes(path, buf.tobytes())
+    write_bytes_atomic(path, buf.tobytes())
 
 
 def read_lidar_bin(path: str | Path) -> np.ndarray:
@@ -140,9 +149,9 @@ def write_lidar_bin(path: str | Path, points: np.ndarray) -> None:
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != LIDAR_COLUMNS:
         raise ValueError(f"{path}: expected [N,{LIDAR_COLUMNS}] points, got {points.shape}")
-    _atomic_write_bytes(Path(path), np.ascontiguousarray(points, dtype=np.float32).tobytes())
+    write_bytes_atomic(Path(path), np.ascontiguousarray(points, dtype=np.float32).tobytes())
 
 
 def write_json_atomic(path: str | Path, obj: Any, indent: int | None = None) -> None:
     """Serialise ``obj`` as JSON to ``path`` atomically (temporary file + rename)."""
-    _atomic_write_bytes(Path(path), json.dumps(obj, indent=indent).encode("utf-8"))
+    write_bytes_atomic(Path(path), json.dumps(obj, indent=indent).encode("utf-8"))

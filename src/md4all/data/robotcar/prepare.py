@@ -26,8 +26,6 @@ import functools
 import json
 import logging
 import multiprocessing
-import os
-import tempfile
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -43,6 +41,7 @@ from md4all.data.io import (
     PNG_MAGIC,
     ImageReadError,
     read_image,
+    write_bytes_atomic,
     write_image_atomic,
     write_json_atomic,
 )
@@ -93,19 +92,6 @@ def filter_path(root: Path, filter_full_image: bool, sdk_interpolation: bool) ->
 # --------------------------------------------------------------------------------------------
 # Atomic writes and raw input
 # --------------------------------------------------------------------------------------------
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write through a hidden temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def read_bayer(path: Path) -> np.ndarray:
