@@ -285,3 +285,45 @@ def test_dd_config_composes_and_builds(teacher_ckpt: Path, tmp_path: Path) -> No
     assert isinstance(module.configure_optimizers()["optimizer"], torch.optim.Adam)
     with pytest.raises(MissingMandatoryValue, match="teacher"):  # method.teacher is required
         build_module(model_config(STUDENT_NORM), unset.method)
+
+
+def test_a11_hybrid_mixes_distillation_and_self_supervision_per_sample(teacher_ckpt: Path) -> None:
+    """A11: translated samples are distilled, easy ones self-supervised, weighted by count."""
+    from md4all.methods.distillation import select
+
+    easy_loss = dict(BASELINE["loss"])
+    module = make_dd(teacher_ckpt, easy_loss=easy_loss)
+    module.load_teacher()
+    module.eval()
+    n = 4
+    g = torch.Generator().manual_seed(3)
+    frames = {fid: torch.rand(n, 3, SIZE, SIZE, generator=g) for fid in (0, -1, 1)}
+    K = torch.eye(4).repeat(n, 1, 1)
+    K[:, 0, 0] = K[:, 1, 1] = SIZE / 2
+    K[:, 0, 2] = K[:, 1, 2] = (SIZE - 1) / 2
+    pose = torch.eye(4).repeat(n, 1, 1)
+    batch = {
+        keys.IMAGE: frames, keys.IMAGE_POSE: frames,
+        keys.IMAGE_INPUT: torch.rand(n, 3, SIZE, SIZE, generator=g),
+        keys.CONDITION: ["day-clear"] * n, keys.POSE_CONDITION: ["day-clear"] * n,
+        keys.INPUT_CONDITION: ["night-translated", "day-clear", "night-translated",
+                               "day-rain-translated"],
+        keys.IS_TRANSLATED: torch.tensor([True, False, True, True]),
+        keys.K: K, keys.INV_K: torch.linalg.inv(K), keys.POSE_GT: {-1: pose, 1: pose},
+    }
+    assert set(module.networks()) == {"depth_net", "pose_net"}
+    with torch.no_grad():
+        terms = module.training_losses(batch)
+        disps = module.predict_disparities(batch)
+        mask = batch[keys.IS_TRANSLATED]
+        distill = module.loss([d[mask] for d in disps],
+                              module.teacher_disparities(select(batch, mask)))
+        easy = select(batch, ~mask)
+        poses = {fid: module.pose_net(easy[keys.IMAGE_POSE][0], easy[keys.IMAGE_POSE][fid],
+                                      easy[keys.CONDITION]) for fid in (-1, 1)}
+        ss = module.easy_loss(images=easy[keys.IMAGE], disps=[d[~mask] for d in disps],
+                              poses=poses, K=easy[keys.K], inv_K=easy[keys.INV_K],
+                              pose_gt=easy[keys.POSE_GT])["loss"]
+    assert torch.allclose(terms["loss"], 0.75 * distill + 0.25 * ss, rtol=1e-5)
+    assert torch.allclose(terms["distillation"], distill)
+    assert "easy/photometric" in terms
