@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +54,16 @@ def _truncation_reason(data: bytes) -> str | None:
     return None
 
 
+def read_bytes(path: Path, error: Callable[[Path, str], OSError]) -> bytes:
+    """The bytes of ``path``; a missing or unreadable file raises ``error(path, reason)``."""
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise error(path, "file does not exist") from None
+    except OSError as err:
+        raise error(path, f"{type(err).__name__}: {err.strerror or err}") from err
+
+
 def read_image(path: str | Path) -> np.ndarray:
     """Read an image file as RGB.
 
@@ -63,12 +74,7 @@ def read_image(path: str | Path) -> np.ndarray:
         ImageReadError: the file is missing, unreadable, empty, truncated or not decodable.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ImageReadError(path, "file does not exist") from None
-    except OSError as err:
-        raise ImageReadError(path, f"{type(err).__name__}: {err.strerror or err}") from err
+    data = read_bytes(path, ImageReadError)
     if not data:
         raise ImageReadError(path, "file is empty")
     reason = _truncation_reason(data)
@@ -129,12 +135,7 @@ def read_lidar_bin(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     record = LIDAR_COLUMNS * 4
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise PointCloudReadError(path, "file does not exist") from None
-    except OSError as err:
-        raise PointCloudReadError(path, f"{type(err).__name__}: {err.strerror or err}") from err
+    data = read_bytes(path, PointCloudReadError)
     if len(data) % record:
         raise PointCloudReadError(
             path,

@@ -125,10 +125,6 @@ class DayDistillation(DepthMethod):
         build_config: str | None = None,
     ) -> None:
         super().__init__()
-        if scheduler_interval not in ("epoch", "step"):
-            raise ValueError(
-                f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}"
-            )
         if teacher_bn_mode not in TEACHER_BN_MODES:
             raise ValueError(
                 f"teacher_bn_mode must be one of {TEACHER_BN_MODES}, got {teacher_bn_mode!r}"
@@ -149,10 +145,7 @@ class DayDistillation(DepthMethod):
         self.teacher_path = teacher
         self.teacher_bn_mode = teacher_bn_mode
         self.teacher_normalization = teacher_normalization
-        self.optimizer_factory = optimizer
-        self.scheduler_factory = scheduler
-        self.scheduler_interval = scheduler_interval
-        self.flip_probability = flip_probability
+        self.init_training(optimizer, scheduler, scheduler_interval, flip_probability)
         self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
                              eval_normalization)
         # A tuple, so nn.Module does not register the teacher (see the class docstring).

@@ -62,7 +62,7 @@ class DepthMethod(L.LightningModule):
     """What every md4all depth method shares: the (flipped) training forward and evaluation.
 
     The base LightningModule of the methods, which set ``depth_net``,
-    ``flip_probability`` and the optimiser/scheduler factories, call :meth:`init_evaluation`, and
+    call :meth:`init_training` and :meth:`init_evaluation`, and
     implement :meth:`training_losses` and :meth:`networks`.
     """
 
@@ -79,6 +79,18 @@ class DepthMethod(L.LightningModule):
     def networks(self) -> dict[str, nn.Module]:
         """The trained networks, by attribute name (one optimiser group each)."""
         raise NotImplementedError
+
+    def init_training(self, optimizer: OptimizerFactory, scheduler: SchedulerFactory | None,
+                      scheduler_interval: str, flip_probability: float) -> None:
+        """Store the optimiser/scheduler factories and the batch-flip probability."""
+        if scheduler_interval not in ("epoch", "step"):
+            raise ValueError(
+                f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}"
+            )
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.scheduler_interval = scheduler_interval
+        self.flip_probability = flip_probability
 
     def init_evaluation(self, min_depth: float, max_depth: float, sample_images_per_condition: int,
                         normalization: Mapping[str, Any] | None = None) -> None:
@@ -250,16 +262,11 @@ class SelfSupervised(DepthMethod):
         build_config: str | None = None,
     ) -> None:
         super().__init__()
-        if scheduler_interval not in ("epoch", "step"):
-            raise ValueError(f"scheduler_interval must be 'epoch' or 'step', got {scheduler_interval!r}")
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"])
         self.depth_net = depth_net
         self.pose_net = pose_net
         self.loss = loss
-        self.optimizer_factory = optimizer
-        self.scheduler_factory = scheduler
-        self.scheduler_interval = scheduler_interval
-        self.flip_probability = flip_probability
+        self.init_training(optimizer, scheduler, scheduler_interval, flip_probability)
         self.pose_temporal_ordering = pose_temporal_ordering
         self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
                              eval_normalization)

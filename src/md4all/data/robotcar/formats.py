@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from md4all.data.io import read_bytes
+
 DAY_SCENE = "2014-12-09-13-21-02"
 NIGHT_SCENE = "2014-12-16-18-44-24"
 CAMERA_DIR = "stereo/left"
@@ -217,12 +219,7 @@ def read_lms_scan(path: str | Path) -> np.ndarray:
         ScanReadError: the file is missing, unreadable, empty or not 24-byte aligned.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ScanReadError(path, "file does not exist") from None
-    except OSError as err:
-        raise ScanReadError(path, f"{type(err).__name__}: {err.strerror or err}") from err
+    data = read_bytes(path, ScanReadError)
     if not data or len(data) % 24:
         raise ScanReadError(
             path, f"size {len(data)} bytes is not a positive multiple of 24 (x y R float64)"

@@ -40,6 +40,7 @@ from md4all.data.io import (
     PNG_IEND,
     PNG_MAGIC,
     ImageReadError,
+    read_bytes,
     read_image,
     write_bytes_atomic,
     write_image_atomic,
@@ -100,12 +101,7 @@ def read_bayer(path: Path) -> np.ndarray:
     Raises:
         ImageReadError: missing, truncated, undecodable or not single-channel 8-bit.
     """
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise ImageReadError(path, "file does not exist") from None
-    except OSError as err:
-        raise ImageReadError(path, f"{type(err).__name__}: {err}") from err
+    data = read_bytes(path, ImageReadError)
     if not data.startswith(PNG_MAGIC):
         raise ImageReadError(path, "not a PNG file")
     if not data.endswith(PNG_IEND):
