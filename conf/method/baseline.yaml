@@ -16,6 +16,7 @@ optimizer:
   _partial_: true
   lr: 2.0e-4
   weight_decay: 0.0
+  fused: true          # one fused kernel per step (CPU and CUDA), same maths
 scheduler:
   _target_: torch.optim.lr_scheduler.StepLR
   _partial_: true

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from md4all.losses.photometric import min_reprojection, photometric_error, ssim
+from md4all.losses.photometric import (
+    _ssim_reference,
+    key_statistics,
+    min_reprojection,
+    photometric_error,
+    ssim,
+)
 
 C1, C2 = 0.01**2, 0.03**2
 
@@ -71,11 +77,65 @@ class TestSSIM:
         mx, my = pool(x), pool(y)
         vx, vy, cov = pool(x * x) - mx**2, pool(y * y) - my**2, pool(x * y) - mx * my
         s = (2 * mx * my + C1) * (2 * cov + C2) / ((mx**2 + my**2 + C1) * (vx + vy + C2))
-        torch.testing.assert_close(ssim(x, y), ((1 - s) / 2).clamp(0, 1), atol=1e-6, rtol=0)
+        # float32: the box sums run in another order, variances cancel: a few ulp of 1.
+        torch.testing.assert_close(ssim(x, y), ((1 - s) / 2).clamp(0, 1), atol=3e-6, rtol=0)
 
     def test_shape_mismatch(self) -> None:
         with pytest.raises(ValueError, match="one shape"):
             ssim(torch.zeros(1, 3, 4, 4), torch.zeros(1, 3, 4, 5))
+
+
+class TestSSIMToKey:
+    """The hand-written backward path equals plain autograd through kornia's box blur."""
+
+    @staticmethod
+    def pair() -> tuple[torch.Tensor, torch.Tensor]:
+        gen = torch.Generator().manual_seed(3)
+        x = torch.rand(2, 3, 6, 9, dtype=torch.float64, generator=gen)
+        y = (0.7 * x + 0.3 * torch.rand(2, 3, 6, 9, dtype=torch.float64, generator=gen))
+        return x, y
+
+    def test_values_equal_the_reference(self) -> None:
+        x, y = self.pair()
+        torch.testing.assert_close(ssim(x, y), _ssim_reference(x, y, 0.01**2, 0.03**2))
+        torch.testing.assert_close(ssim(x, key_statistics(y)), ssim(x, y), rtol=0, atol=0)
+
+    def test_gradient_equals_the_reference(self) -> None:
+        x, y = self.pair()
+        weights = torch.randn(2, 3, 6, 9, dtype=torch.float64)
+        ours = x.clone().requires_grad_()
+        (ssim(ours, key_statistics(y)) * weights).sum().backward()
+        ref = x.clone().requires_grad_()
+        (_ssim_reference(ref, y, 0.01**2, 0.03**2) * weights).sum().backward()
+        torch.testing.assert_close(ours.grad, ref.grad, rtol=1e-9, atol=1e-12)
+
+    def test_gradcheck(self) -> None:
+        x, y = self.pair()
+        key = key_statistics(y[:1, :2, :4, :5])
+        x = x[:1, :2, :4, :5].clone().requires_grad_()
+        assert torch.autograd.gradcheck(lambda t: ssim(t, key), (x,))
+
+    def test_clamped_pixels_get_no_gradient(self) -> None:
+        # A pair at distance 0 sits on the lower clamp, where torch.clamp still passes the
+        # gradient: the hand-written mask must do the same.
+        x, _ = self.pair()
+        ours = x.clone().requires_grad_()
+        ssim(ours, key_statistics(x)).sum().backward()
+        ref = x.clone().requires_grad_()
+        _ssim_reference(ref, x, 0.01**2, 0.03**2).sum().backward()
+        torch.testing.assert_close(ours.grad, ref.grad, rtol=1e-9, atol=1e-12)
+
+    def test_identical_images_distance_is_exactly_zero(self) -> None:
+        x, _ = self.pair()
+        assert torch.count_nonzero(ssim(x.float(), key_statistics(x.float()))) == 0
+
+    def test_key_with_gradient_takes_the_autograd_path(self) -> None:
+        x, y = self.pair()
+        y = y.clone().requires_grad_()
+        ssim(x, y).sum().backward()
+        assert y.grad is not None and y.grad.abs().sum() > 0
+        with pytest.raises(ValueError, match="without gradient"):
+            key_statistics(y)
 
 
 class TestPhotometricError:

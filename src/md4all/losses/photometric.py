@@ -1,43 +1,60 @@
 """Photometric reconstruction error: SSIM + L1 and the per-pixel minimum (spec §8.2).
 
 The maths is Monodepth2's, as used by md4all: SSIM over a 3x3 box window with reflection
-padding (kornia's ``ssim`` uses a Gaussian window, so it is built here from ``box_blur``), the
-distance ``clamp((1 - SSIM) / 2, 0, 1)`` and ``alpha * SSIM + (1 - alpha) * L1``, both averaged
-over channels.
+padding (kornia's ``ssim`` uses a Gaussian window, so the reference is built here from
+``kornia.filters.box_blur``), the distance ``clamp((1 - SSIM) / 2, 0, 1)`` and
+``alpha * SSIM + (1 - alpha) * L1``, both averaged over channels.
+
+Every training step compares one key image with many others (each reference frame warped at
+every scale, and unwarped), so the key's window statistics are computed once
+(:func:`key_statistics`) and the comparison runs through an autograd function with a
+hand-written backward pass (:class:`_SSIMToKey`): same values, a fraction of the work.
 """
 
 from __future__ import annotations
+
+from typing import Any, NamedTuple
 
 import torch
 from kornia.filters import box_blur
 from torch import Tensor
 
+from md4all.ops import box_mean, box_mean_adjoint
 
-def _local_mean(x: Tensor) -> Tensor:
-    """3x3 box mean with reflection padding, ``[B,C,H,W] -> [B,C,H,W]``."""
-    return box_blur(x, 3, border_type="reflect")
+C1 = 0.01**2
+C2 = 0.03**2
 
 
-def ssim(x: Tensor, y: Tensor, c1: float = 0.01**2, c2: float = 0.03**2) -> Tensor:
-    """Per-pixel SSIM distance ``clamp((1 - SSIM(x, y)) / 2, 0, 1)``.
+class KeyStatistics(NamedTuple):
+    """A key image and its SSIM window statistics, shared by every comparison with it.
 
-    Args:
-        x: ``[B,C,H,W]`` image (H, W >= 2 for the reflection padding).
-        y: ``[B,C,H,W]`` image.
-        c1: luminance stabiliser (``(0.01 L)^2`` with dynamic range ``L = 1``).
-        c2: contrast stabiliser (``(0.03 L)^2``).
-
-    Returns:
-        ``[B,C,H,W]`` distance in ``[0, 1]``; 0 where the images agree.
+    Fields are ``[B,C,H,W]``: the image ``y``, its local mean ``mu_y``, ``mu_y^2`` and the local
+    variance ``sigma_y^2``; ``c1``/``c2`` are the stabilisers of the comparisons.
     """
-    if x.dim() != 4 or x.shape != y.shape:
-        raise ValueError(
-            f"ssim needs two [B,C,H,W] tensors of one shape, got "
-            f"{list(x.shape)} and {list(y.shape)}"
-        )
-    # One blur over the five stacked maps: the hot path of every training step.
-    mu_x, mu_y, mean_xx, mean_yy, mean_xy = _local_mean(
-        torch.cat([x, y, x * x, y * y, x * y], dim=1)
+
+    image: Tensor
+    mean: Tensor
+    mean_sq: Tensor
+    var: Tensor
+    c1: float
+    c2: float
+
+
+def key_statistics(y: Tensor, c1: float = C1, c2: float = C2) -> KeyStatistics:
+    """Window statistics of a key image ``y`` ``[B,C,H,W]`` that receives no gradient."""
+    if y.dim() != 4 or min(y.shape[-2:]) < 2:
+        raise ValueError(f"the key image must be [B,C,H,W] with H, W >= 2, got {list(y.shape)}")
+    if y.requires_grad:
+        raise ValueError("key_statistics is for a key image without gradient; use ssim(x, y)")
+    mu_y, mean_yy = box_mean(torch.cat([y, y * y], dim=1)).chunk(2, dim=1)
+    sq = mu_y * mu_y
+    return KeyStatistics(y, mu_y, sq, mean_yy - sq, c1, c2)
+
+
+def _ssim_reference(x: Tensor, y: Tensor, c1: float, c2: float) -> Tensor:
+    """SSIM distance by plain autograd through kornia's box blur (gradients for x and y)."""
+    mu_x, mu_y, mean_xx, mean_yy, mean_xy = box_blur(
+        torch.cat([x, y, x * x, y * y, x * y], dim=1), 3, border_type="reflect"
     ).chunk(5, dim=1)
     sigma_x = mean_xx - mu_x * mu_x
     sigma_y = mean_yy - mu_y * mu_y
@@ -47,18 +64,87 @@ def ssim(x: Tensor, y: Tensor, c1: float = 0.01**2, c2: float = 0.03**2) -> Tens
     return torch.clamp((1 - numerator / denominator) / 2, 0, 1)
 
 
-def photometric_error(pred: Tensor, target: Tensor, alpha: float = 0.85) -> Tensor:
+class _SSIMToKey(torch.autograd.Function):
+    """SSIM distance of ``x`` to a fixed key, with its gradient for ``x`` written out.
+
+    With ``S = A1 A2 / (B1 B2)``, ``A1 = 2 mu_x mu_y + c1``, ``A2 = 2 (m_xy - mu_x mu_y) + c2``,
+    ``B1 = mu_x^2 + mu_y^2 + c1``, ``B2 = m_xx - mu_x^2 + sigma_y^2 + c2`` (``m`` are box
+    means), the chain rule gives the gradients of the three box-mean maps ``mu_x``, ``m_xx``,
+    ``m_xy``; one adjoint box mean carries them back to ``x``.
+    """
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, key: KeyStatistics) -> Tensor:
+        y, mu_y = key.image, key.mean
+        mu_x, m_xx, m_xy = box_mean(torch.cat([x, x * x, x * y], dim=1)).chunk(3, dim=1)
+        mu_xy = mu_x * mu_y
+        sq_x = mu_x * mu_x
+        a1 = 2 * mu_xy + key.c1
+        a2 = 2 * (m_xy - mu_xy) + key.c2
+        # Summed in this order, x == y gives A1 == B1 and A2 == B2 exactly (distance 0).
+        b1 = (sq_x + key.mean_sq) + key.c1
+        b2 = ((m_xx - sq_x) + key.var) + key.c2
+        denominator = b1 * b2
+        s = a1 * a2 / denominator
+        raw = (1 - s) / 2
+        ctx.save_for_backward(x, y, mu_x, mu_y, a1, a2, b1, b2, denominator, s, raw)
+        return raw.clamp(0, 1)
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, None]:
+        x, y, mu_x, mu_y, a1, a2, b1, b2, denominator, s, raw = ctx.saved_tensors
+        # clamp passes the gradient where min <= raw <= max, as torch.clamp does.
+        g_s = grad * ((raw >= 0) & (raw <= 1)) * -0.5
+        q = g_s / denominator
+        g_a1, g_a2 = q * a2, q * a1
+        g_b1, g_b2 = -g_s * s / b1, -g_s * s / b2
+        g_mu_x = 2 * mu_y * (g_a1 - g_a2) + 2 * mu_x * (g_b1 - g_b2)
+        back_mu, back_xx, back_xy = box_mean_adjoint(
+            torch.cat([g_mu_x, g_b2, 2 * g_a2], dim=1)
+        ).chunk(3, dim=1)
+        return back_mu + 2 * x * back_xx + y * back_xy, None
+
+
+def ssim(x: Tensor, y: Tensor | KeyStatistics, c1: float = C1, c2: float = C2) -> Tensor:
+    """Per-pixel SSIM distance ``clamp((1 - SSIM(x, y)) / 2, 0, 1)``.
+
+    Args:
+        x: ``[B,C,H,W]`` image (H, W >= 2 for the reflection padding).
+        y: ``[B,C,H,W]`` image, or a key's :class:`KeyStatistics` (then ``c1``/``c2`` are the
+            key's). A ``y`` that needs a gradient takes the plain autograd path.
+        c1: luminance stabiliser (``(0.01 L)^2`` with dynamic range ``L = 1``).
+        c2: contrast stabiliser (``(0.03 L)^2``).
+
+    Returns:
+        ``[B,C,H,W]`` distance in ``[0, 1]``; 0 where the images agree.
+    """
+    target = y.image if isinstance(y, KeyStatistics) else y
+    if x.dim() != 4 or x.shape != target.shape:
+        raise ValueError(
+            f"ssim needs two [B,C,H,W] tensors of one shape, got "
+            f"{list(x.shape)} and {list(target.shape)}"
+        )
+    if isinstance(y, KeyStatistics):
+        return _SSIMToKey.apply(x, y)
+    if y.requires_grad:
+        return _ssim_reference(x, y, c1, c2)
+    return _SSIMToKey.apply(x, key_statistics(y, c1, c2))
+
+
+def photometric_error(pred: Tensor, target: Tensor | KeyStatistics, alpha: float = 0.85) -> Tensor:
     """Per-pixel error ``alpha * mean_c(ssim) + (1 - alpha) * mean_c(|pred - target|)``.
 
     Args:
         pred: ``[B,C,H,W]`` synthesised (or unwarped) image.
-        target: ``[B,C,H,W]`` key image.
+        target: ``[B,C,H,W]`` key image, or its :class:`KeyStatistics` when it is compared
+            with many images.
         alpha: weight of the SSIM term (0.85 in the authors' code).
 
     Returns:
         ``[B,1,H,W]`` error map.
     """
-    l1 = (pred - target).abs().mean(dim=1, keepdim=True)
+    image = target.image if isinstance(target, KeyStatistics) else target
+    l1 = (pred - image).abs().mean(dim=1, keepdim=True)
     ssim_term = ssim(pred, target).mean(dim=1, keepdim=True)
     return alpha * ssim_term + (1 - alpha) * l1
 

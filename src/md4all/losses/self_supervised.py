@@ -12,7 +12,12 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from md4all.geometry.warping import warp_image
-from md4all.losses.photometric import min_reprojection, photometric_error
+from md4all.losses.photometric import (
+    KeyStatistics,
+    key_statistics,
+    min_reprojection,
+    photometric_error,
+)
 from md4all.losses.smoothness import edge_aware_smoothness
 from md4all.losses.velocity import velocity_loss
 
@@ -167,9 +172,10 @@ class SelfSupervisedLoss(nn.Module):
             out.append(upsample_to(disp, height, width, self.upsample_mode))
         return out
 
-    def _identity_errors(self, images: dict[int, Tensor], refs: list[int]) -> list[Tensor]:
+    def _identity_errors(self, images: dict[int, Tensor], refs: list[int],
+                         key: KeyStatistics) -> list[Tensor]:
         """Errors of the unwarped references, shared by all scales, ``[B,1,H,W]`` each."""
-        return [photometric_error(images[fid], images[0], self.ssim_weight) for fid in refs]
+        return [photometric_error(images[fid], key, self.ssim_weight) for fid in refs]
 
     def _photometric(
         self,
@@ -182,7 +188,9 @@ class SelfSupervisedLoss(nn.Module):
     ) -> tuple[Tensor, Tensor]:
         """Mean over scales of the per-pixel min-reprojection error; plus the automask share."""
         key = images[0]
-        identity = self._identity_errors(images, refs) if self.automask else []
+        # The key's SSIM statistics serve every comparison below (2 x scales warps + identity).
+        key_stats = key_statistics(key.detach())
+        identity = self._identity_errors(images, refs, key_stats) if self.automask else []
         per_scale = []
         fraction = key.new_zeros(())
         for scale, disp in enumerate(full_disps):
@@ -190,7 +198,7 @@ class SelfSupervisedLoss(nn.Module):
             errors = []
             for i, fid in enumerate(refs):
                 warped = warp_image(images[fid], depth, poses[fid], K, inv_K, self.padding_mode)
-                errors.append(photometric_error(warped, key, self.ssim_weight))
+                errors.append(photometric_error(warped, key_stats, self.ssim_weight))
                 if self.automask:
                     noisy = identity[i]
                     if self.identity_tiebreak:

@@ -8,13 +8,15 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from md4all.ops import ReflectionPad1
+
 
 class Conv3x3(nn.Module):
     """Reflection-padded 3x3 convolution with bias; ``[B,C,H,W] -> [B,O,H,W]``."""
 
     def __init__(self, in_ch: int, out_ch: int) -> None:
         super().__init__()
-        self.pad = nn.ReflectionPad2d(1)
+        self.pad = ReflectionPad1()
         self.conv = nn.Conv2d(in_ch, out_ch, 3)
 
     def forward(self, x: Tensor) -> Tensor:

@@ -1,0 +1,74 @@
+"""Hand-written backward passes in md4all.ops equal PyTorch's own operations (float64)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from kornia.filters import box_blur
+
+from md4all.ops import box_mean, box_mean_adjoint, fold_reflection, reflection_pad1
+
+
+@pytest.fixture
+def x() -> torch.Tensor:
+    return torch.rand(2, 3, 5, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+
+
+class TestReflectionPad1:
+    def test_values_equal_torch(self, x: torch.Tensor) -> None:
+        assert torch.equal(reflection_pad1(x), F.pad(x, (1, 1, 1, 1), mode="reflect"))
+
+    def test_gradient_equals_torch(self, x: torch.Tensor) -> None:
+        grad = torch.randn(2, 3, 7, 9, dtype=torch.float64)
+        ours = x.clone().requires_grad_()
+        reflection_pad1(ours).backward(grad)
+        ref = x.clone().requires_grad_()
+        F.pad(ref, (1, 1, 1, 1), mode="reflect").backward(grad)
+        torch.testing.assert_close(ours.grad, ref.grad, rtol=0, atol=1e-12)
+
+    def test_gradcheck(self) -> None:
+        x = torch.rand(1, 2, 3, 4, dtype=torch.float64, requires_grad=True)
+        assert torch.autograd.gradcheck(reflection_pad1, (x,))
+
+    def test_corner_gradient_goes_to_its_source(self) -> None:
+        # Padded pixel (0, 0) copies input pixel (1, 1).
+        x = torch.zeros(1, 1, 4, 4, dtype=torch.float64, requires_grad=True)
+        grad = torch.zeros(1, 1, 6, 6, dtype=torch.float64)
+        grad[0, 0, 0, 0] = 1.0
+        reflection_pad1(x).backward(grad)
+        expected = torch.zeros(1, 1, 4, 4, dtype=torch.float64)
+        expected[0, 0, 1, 1] = 1.0
+        assert torch.equal(x.grad, expected)
+
+    def test_too_small_is_refused(self) -> None:
+        with pytest.raises(ValueError, match="H, W >= 2"):
+            reflection_pad1(torch.zeros(1, 1, 1, 5))
+
+
+class TestBoxMean:
+    def test_equals_kornia_reflect_box_blur(self, x: torch.Tensor) -> None:
+        torch.testing.assert_close(box_mean(x), box_blur(x, 3, border_type="reflect"))
+
+    def test_known_value_at_a_corner(self) -> None:
+        x = torch.arange(9, dtype=torch.float64).reshape(1, 1, 3, 3)
+        # Reflected window around (0, 0): rows (1, 0, 1) x cols (1, 0, 1) of x.
+        window = x[0, 0][[1, 0, 1]][:, [1, 0, 1]]
+        assert box_mean(x)[0, 0, 0, 0].item() == pytest.approx(window.mean().item())
+
+    def test_adjoint_is_the_vjp(self, x: torch.Tensor) -> None:
+        grad = torch.randn_like(x)
+        ref = x.clone().requires_grad_()
+        box_mean(ref).backward(grad)
+        torch.testing.assert_close(box_mean_adjoint(grad), ref.grad, rtol=0, atol=1e-12)
+
+    def test_adjoint_identity(self, x: torch.Tensor) -> None:
+        # <box_mean(x), g> == <x, box_mean_adjoint(g)> for any g.
+        g = torch.randn_like(x)
+        lhs = (box_mean(x) * g).sum()
+        rhs = (x * box_mean_adjoint(g)).sum()
+        assert lhs.item() == pytest.approx(rhs.item(), rel=1e-12)
+
+
+def test_fold_reflection_shape() -> None:
+    assert fold_reflection(torch.zeros(2, 3, 6, 9)).shape == (2, 3, 4, 7)
