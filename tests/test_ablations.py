@@ -35,6 +35,20 @@ def test_rows_cover_the_papers_tables() -> None:
     assert {"robotcar_baseline", "robotcar_AD", "robotcar_DD", "robotcar_DD_no_test_norm"} <= set(ROWS)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def cyclegan_translations(tiny_world: Path) -> None:
+    """Row gan_cyclegan reads translated/night-cyclegan/: made here by the image-space translator."""
+    from md4all.translate import translate
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        translate(compose("translate", overrides=[
+            "dataset=synthetic", "dataset.world.preset=tiny",
+            f"paths.data_dir={tiny_world.parents[1]}", f"paths.root_dir={tiny_world.parents[2]}",
+            "translator=image_night", "translate.name=night-cyclegan",
+            "translate.num_workers=0", "translate.progress=false",
+        ]))
+
+
 @pytest.fixture(scope="module")
 def teacher(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("ablations") / "A4"

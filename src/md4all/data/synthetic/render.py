@@ -1060,6 +1060,13 @@ def _bloom(img: Tensor, glare: tuple[float, float, float, float], threshold: flo
     return img + g1 * blur(bright, s1) + g2 * blur(bright, s2)
 
 
+# Public names of the image-space effects, for the image-space translators
+# (md4all.translation.image); all take and return [3,H,W] float tensors on the CPU.
+smear_droplets = _smear_droplets
+rain_streaks = _streaks
+bloom = _bloom
+
+
 # ---------------------------------------------------------------------------------------------
 # Frames
 # ---------------------------------------------------------------------------------------------
