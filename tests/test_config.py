@@ -33,7 +33,8 @@ def test_every_combination_composes(dataset: str, method: str) -> None:
     cfg = _compose(f"dataset={dataset}", f"method={method}", "paths.root_dir=/tmp/x",
                    "paths.run_dir=/tmp/x/run", *extra)
     OmegaConf.resolve(cfg)  # every interpolation resolves
-    assert cfg.method._target_.rsplit(".", 1)[1] in ("SelfSupervised", "DayDistillation")
+    assert cfg.method._target_.rsplit(".", 1)[1] in ("SelfSupervised", "DayDistillation",
+                                                     "Supervised")
     assert cfg.dataset.datamodule.height % 32 == 0
 
 

@@ -36,7 +36,7 @@ dataset:
       conditions: ${dataset.train_conditions}
       frame_ids: [0, -1, 1]
       drop_static: true
-      load_depth: false           # no training loss reads the LiDAR GT
+      load_depth: ${oc.select:dataset.train_depth_gt,false}  # method=supervised sets it
     val:
       _target_: md4all.data.datamodule.split_reader
       reader: ${dataset.reader}

@@ -12,3 +12,4 @@ mixing_official_order: true
 robotcar_intrinsics_height: official
 robotcar_filter_full_image: true
 robotcar_sdk_interpolation: true
+adabins_scalar_max_lr: true

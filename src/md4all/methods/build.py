@@ -29,10 +29,14 @@ def build_module(model: DictConfig | Mapping[str, Any], method: DictConfig | Map
     """
     model_cfg, method_cfg = _plain(model), _plain(method)
     method_cfg.update(method_overrides)
+    # Depth net first (the random initialisation order); a model without a pose net
+    # (model=adabins for method=supervised) passes only its depth net.
+    nets = {"depth_net": instantiate(model_cfg["depth_net"])}
+    if "pose_net" in model_cfg:
+        nets["pose_net"] = instantiate(model_cfg["pose_net"])
     return instantiate(
         method_cfg,
-        depth_net=instantiate(model_cfg["depth_net"]),
-        pose_net=instantiate(model_cfg["pose_net"]),
+        **nets,
         # JSON text, so Hydra does not instantiate it and checkpoints stay weights_only-safe.
         build_config=json.dumps({"model": model_cfg, "method": method_cfg}),
         _recursive_=True,
@@ -89,7 +93,8 @@ def load_module(path: str | Path, **method_overrides: Any) -> L.LightningModule:
     build = json.loads(build)
     model_cfg = build["model"]
     for net in ("depth_net", "pose_net"):
-        model_cfg[net]["encoder"]["weights"] = None
+        if net in model_cfg:
+            model_cfg[net]["encoder"]["weights"] = None
     module = build_module(model_cfg, build["method"], **method_overrides)
     module.load_state_dict(checkpoint["state_dict"], strict=True)
     return module

@@ -1,0 +1,215 @@
+"""Supervised (AdaBins) method: lr groups, OneCycle, flips, evaluation, rain-AD pairing, overfit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torch.utils.data import default_collate
+
+from md4all.config import conf_dir
+from md4all.data import keys
+from md4all.data.io import read_image
+from md4all.data.mixing import ConditionMixer, translated_path
+from md4all.data.nuscenes import NuScenesDepth
+from md4all.data.transforms import SampleTransform, to_tensor_image
+from md4all.losses.supervised import SupervisedLoss
+from md4all.methods.build import build_module
+from md4all.methods.supervised import (
+    Supervised,
+    flip_average_depth,
+    group_max_lr,
+    one_cycle,
+    parameter_groups,
+)
+from md4all.models.adabins import AdaBins
+from md4all.models.depth_decoder import DepthDecoder
+from md4all.models.depth_net import DepthNet
+from md4all.models.efficientnet import EfficientNet
+from md4all.models.normalization import InputNormalizer
+from md4all.models.resnet import ResNetEncoder
+
+
+def tiny_net() -> AdaBins:
+    return AdaBins(EfficientNet(0.25, 0.25, head_channels=32), InputNormalizer(), n_bins=16,
+                   decoder_features=64, decoder_out_channels=16, n_query_channels=16,
+                   patch_size=4, embedding_dim=16, num_heads=2, num_layers=1,
+                   dim_feedforward=32, regressor_hidden=32)
+
+
+def _optimizer(groups):
+    return torch.optim.AdamW(groups, weight_decay=0.1)
+
+
+def _module(**kwargs) -> Supervised:
+    return Supervised(tiny_net(), SupervisedLoss(), _optimizer, **kwargs)
+
+
+def _lrs(optimizer: torch.optim.Optimizer) -> list[float]:
+    return [g["lr"] for g in optimizer.param_groups]
+
+
+class TestSchedule:
+    @pytest.mark.parametrize("scalar", [False, True])
+    def test_one_cycle_encoder_lr(self, scalar):
+        lr = 3.57e-4
+        optimizer = _optimizer(parameter_groups(tiny_net(), lr, 0.1))
+        scheduler = one_cycle(optimizer, group_max_lr(lr, 0.1, scalar), total_steps=100)
+        start = _lrs(optimizer)
+        for _ in range(29):  # pct_start 0.3: the peak at step 0.3 * 100 - 1
+            optimizer.step()
+            scheduler.step()
+        peak = _lrs(optimizer)
+        for _ in range(70):  # the last of the 100 steps
+            optimizer.step()
+            scheduler.step()
+        end = _lrs(optimizer)
+        if scalar:  # AdaBins' quirk (profile=official): both groups follow the same schedule
+            assert start == pytest.approx([lr / 25] * 2) and peak == pytest.approx([lr] * 2)
+        else:
+            assert start == pytest.approx([lr / 250, lr / 25])
+            assert peak == pytest.approx([lr / 10, lr])
+            assert end == pytest.approx([lr / 10 / 2500, lr / 2500])
+        assert optimizer.param_groups[1]["betas"][0] == pytest.approx(0.95)  # momentum cycled
+
+    def test_step_size_of_the_synthetic_preset_is_ignored(self):
+        optimizer = _optimizer(parameter_groups(tiny_net(), 1e-3, 0.1))
+        scheduler = one_cycle(optimizer, [1e-4, 1e-3], total_steps=10, step_size=1000)
+        assert scheduler.total_steps == 10
+
+    def test_official_profile_key(self, tmp_path):
+        with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+            default = compose("train", overrides=["method=supervised", "model=adabins_tiny"])
+            official = compose("train", overrides=["method=supervised", "model=adabins_tiny",
+                                                   "profile=official"])
+        assert default.method.scalar_max_lr is False and official.method.scalar_max_lr is True
+        assert default.method.optimizer.weight_decay == 0.1 and default.method.lr == 3.57e-4
+        assert default.method.gradient_clip_norm == 0.1
+        assert default.dataset.train_depth_gt is True
+        assert default.dataset.datamodule.train.load_depth is True
+
+
+class TestModule:
+    def test_rejects_a_self_supervised_model(self):
+        net = DepthNet(ResNetEncoder(18, stage_widths=[8, 8, 8, 8, 8], blocks_per_stage=[1] * 4),
+                       DepthDecoder([8, 8, 8, 8, 8]), InputNormalizer())
+        with pytest.raises(ValueError, match="model=adabins_tiny"):
+            Supervised(net, SupervisedLoss(), _optimizer)
+        with pytest.raises(ValueError, match="pose_net"):
+            Supervised(tiny_net(), SupervisedLoss(), _optimizer, pose_net=torch.nn.Linear(1, 1))
+
+    def test_flip_batch_mirrors_input_and_gt_together(self):
+        image = torch.rand(3, 3, 64, 128)
+        gt = torch.rand(3, 1, 32, 48)
+        flipped = _module(flip_probability=1.0).flip_batch(image, gt)
+        assert torch.equal(flipped[0], image.flip(-1)) and torch.equal(flipped[1], gt.flip(-1))
+        same = _module(flip_probability=0.0).flip_batch(image, gt)
+        assert same[0] is image and same[1] is gt
+        torch.manual_seed(0)
+        mixed_image, mixed_gt = _module(flip_probability=0.5).flip_batch(image, gt)
+        for i in range(3):
+            mirrored = torch.equal(mixed_image[i], image[i].flip(-1))
+            assert mirrored == torch.equal(mixed_gt[i], gt[i].flip(-1))
+
+    def test_missing_gt_names_the_switch(self):
+        batch = {keys.IMAGE_INPUT: torch.rand(1, 3, 64, 128), keys.INPUT_CONDITION: ["day-clear"]}
+        with pytest.raises(KeyError, match="train_depth_gt"):
+            _module().training_losses(batch)
+
+    def test_flip_averaged_prediction_is_mirror_symmetric(self):
+        net = tiny_net().eval()
+        image = torch.rand(2, 3, 64, 128)
+        with torch.no_grad():
+            depth = flip_average_depth(net, image, ["day-clear"] * 2, 0.1, 80.0)
+            mirrored = flip_average_depth(net, image.flip(-1), ["day-clear"] * 2, 0.1, 80.0)
+            single = flip_average_depth(net, image, ["day-clear"] * 2, 0.1, 80.0, False)
+        assert depth.shape == (2, 1, 64, 128)
+        assert torch.allclose(depth, mirrored.flip(-1), atol=1e-5)
+        assert not torch.allclose(depth, single)
+
+    def test_evaluation_clips_to_the_metric_range(self):
+        module = _module(eval_min_depth=5.0, eval_max_depth=6.0).eval()
+        with torch.no_grad():
+            depth = module.evaluation_depth(torch.rand(1, 3, 64, 128), ["day-rain"])
+        assert depth.min() >= 5.0 and depth.max() <= 6.0
+
+
+def _dataset(root: Path, transform: SampleTransform, split: str = "train",
+             conditions=("day-clear",)) -> NuScenesDepth:
+    return NuScenesDepth(root, split=split, conditions=conditions, frame_ids=[0],
+                         drop_static=False, load_depth=True, cache_dir=root.parent / "cache-sup",
+                         transform=transform)
+
+
+def test_rain_ad_input_carries_its_source_frames_lidar(tiny_world: Path):
+    mixer = ConditionMixer(conditions=["rain"], x=1.0)
+    mixed = _dataset(tiny_world, SampleTransform(64, 128, mixer=mixer))
+    raw = _dataset(tiny_world, None)
+    assert len(mixed) >= 2
+    gts = []
+    for i in range(len(mixed)):
+        sample, item = mixed[i], raw[i]
+        filename = item[keys.FILENAME][0]
+        translated = to_tensor_image(read_image(translated_path(mixed.dataroot, "rain", filename)))
+        assert bool(sample[keys.IS_TRANSLATED])
+        assert sample[keys.INPUT_CONDITION] == "day-rain-translated"
+        assert torch.equal(sample[keys.IMAGE_INPUT], translated)
+        assert not torch.equal(sample[keys.IMAGE_INPUT], sample[keys.IMAGE][0])
+        assert np.array_equal(sample[keys.DEPTH_GT].numpy(), item[keys.DEPTH_GT])  # source LiDAR
+        gts.append(item[keys.DEPTH_GT])
+    assert not np.array_equal(gts[0], gts[1])  # each frame its own scan
+    night = ConditionMixer(conditions=["rain"], x=1.0)
+    night_item = _dataset(tiny_world, SampleTransform(64, 128, mixer=night), split="val",
+                          conditions=("night-clear",))[0]
+    assert not bool(night_item[keys.IS_TRANSLATED])  # real night passes unchanged
+
+
+def test_tiny_adabins_overfits_one_synthetic_batch(tiny_world: Path):
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["method=supervised", "model=adabins_tiny",
+                                          "dataset=synthetic", "model.bins.dropout=0.0"])
+    torch.manual_seed(0)
+    module = build_module(cfg.model, cfg.method, flip_probability=0.0)
+    batch = default_collate([_dataset(tiny_world, SampleTransform(64, 128))[i] for i in range(2)])
+    optimizer = torch.optim.AdamW(module.depth_net.parameters(), lr=2e-3)
+    module.train()
+    losses = []
+    for _ in range(25):
+        loss = module.training_losses(batch)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(module.depth_net.parameters(), 1.0)
+        optimizer.step()
+        losses.append(loss.item())
+    assert np.isfinite(losses).all()
+    assert min(losses[-5:]) < 0.4 * losses[0], losses
+
+
+def test_rows_encode_the_supervised_recipe():
+    rows = {}
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        for row in ("sup_all", "sup_day", "sup_ad_dTr", "sup_ad_dnTr"):
+            rows[row, "nuscenes"] = compose("train", overrides=[f"ablation={row}",
+                                                                "dataset=nuscenes"])
+        rows["sup_ad_dnTr", "synthetic"] = compose("train", overrides=["ablation=sup_ad_dnTr"])
+    for (_, dataset), cfg in rows.items():
+        assert cfg.method._target_ == "md4all.methods.supervised.Supervised"
+        assert cfg.model.bins.patch_size == (4 if dataset == "synthetic" else 16)
+        assert cfg.trainer.max_epochs == 25 and cfg.dataset.datamodule.repeat == 1
+        assert cfg.augmentation.noise is None and cfg.model.normalizer.mode == "dataset"
+    nus = {row: rows[row, "nuscenes"] for row in ("sup_all", "sup_day", "sup_ad_dTr",
+                                                   "sup_ad_dnTr")}
+    assert list(nus["sup_all"].dataset.train_conditions) == [
+        "day-clear", "day-rain", "night-clear", "night-rain"]
+    assert list(nus["sup_day"].dataset.train_conditions) == ["day-clear"]
+    assert list(nus["sup_ad_dTr"].dataset.train_conditions) == ["day-clear"]
+    assert list(nus["sup_ad_dnTr"].dataset.train_conditions) == [
+        "day-clear", "night-clear", "night-rain"]
+    for row in ("sup_all", "sup_day"):
+        assert list(nus[row].mixing.conditions) == []
+    for row in ("sup_ad_dTr", "sup_ad_dnTr"):
+        assert list(nus[row].mixing.conditions) == ["rain"] and nus[row].mixing.x is None
+    assert nus["sup_all"].dataset.datamodule.batch_size == 16
