@@ -57,3 +57,25 @@ bench: install ## Training-step and inference benchmark at 576x320 (python -m md
 
 clean-venv: ## Remove .venv/ (data and outputs are kept).
 	rm -rf $(VENV)
+
+# --- The paper's tables (experiments/<table>.yaml; `make tables` lists them) ---------------------
+EXPERIMENTS_DIR ?= outputs/experiments
+SMOKE_DIR ?= outputs/smoke/$(STAMP_NOW)
+TABLES := $(sort $(basename $(notdir $(wildcard experiments/*.yaml))))
+ARGS ?=
+REPRODUCE_TARGETS := $(addprefix reproduce-,$(TABLES))
+SMOKE_TARGETS := $(addsuffix -smoke,$(TABLES))
+.PHONY: tables $(REPRODUCE_TARGETS) $(SMOKE_TARGETS)
+
+tables: ## List the paper tables, their rows and run folders (make reproduce-<table>, make <table>-smoke).
+	@$(PY) -m md4all.experiments list --root $(EXPERIMENTS_DIR)
+
+reproduce-table1: ## Train + evaluate Table 1's rows (nuScenes + GPU; ARGS="key=value ..."), then the report.
+$(REPRODUCE_TARGETS): reproduce-%: install
+	$(PY) -m md4all.experiments run $* --root $(EXPERIMENTS_DIR) $(ARGS)
+	$(PY) -m md4all.report $* --root $(EXPERIMENTS_DIR) --out $(EXPERIMENTS_DIR)/reports --overwrite
+
+table1-smoke: ## Every Table 1 row for 2 steps on the tiny synthetic world, then the report (~2 min on 2 cores).
+$(SMOKE_TARGETS): %-smoke: install
+	$(PY) -m md4all.experiments run $* --smoke --root $(SMOKE_DIR)/$* $(ARGS)
+	$(PY) -m md4all.report $* --root $(SMOKE_DIR)/$* --out $(SMOKE_DIR)/$*

@@ -21,3 +21,17 @@ checkpoint: ???
 split: val
 # Also report the best single constant depth (the constant minimising abs_rel on this split).
 reference_constant: false
+# The evaluation protocol (spec §10). Every mode is computed: raw, pp (flip post-processed),
+# med (per-image median scaling) and pp_med, for each cap, per condition group; metrics.json keys
+# are {mode}/{cap}m/{group}/{metric} (plus the short raw/_med keys at dataset.eval.max_depth).
+eval:
+  # GT caps in metres evaluated in one pass, e.g. eval.caps=[40,50,60,80]; null: the dataset's
+  # dataset.eval.max_depth only (which is always evaluated).
+  caps: null
+  # Also the flip post-processed modes (pp, pp_med): a second forward pass per batch.
+  flip: true
+  # Test-time normalisation instead of the depth net's own, e.g. eval.normalization={mode:dataset}
+  # ("without time-dependent normalisation": ablation A15, the nuScenes test table); null: its own.
+  normalization: null
+  # Modes printed per cap (all modes are written to metrics.json).
+  print_modes: [raw, pp, med, pp_med]

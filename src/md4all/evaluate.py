@@ -1,25 +1,34 @@
 """Evaluation entry point: ``python -m md4all.evaluate checkpoint=PATH dataset=synthetic``.
 
-Rebuilds the networks stored in the checkpoint, evaluates the chosen split (``split=val`` or
-``test``) per condition, writes ``metrics.json`` and ``metrics.csv`` into the run folder and
-prints Markdown tables (metric depth and per-image median-scaled).
+Rebuilds the networks stored in the checkpoint and evaluates the chosen split (``split=val`` or
+``test``) under the full protocol of spec §10: the depth caps ``eval.caps`` (e.g.
+``eval.caps=[40,50,60,80]``) in one pass, the modes raw / pp (flip post-processed) / med
+(per-image median scaling) / pp_med, per condition group, per-image means; images without a
+valid GT pixel under a cap are skipped and counted. Writes ``metrics.json`` (keys
+``{mode}/{cap}m/{group}/{metric}``, ``.../count``, ``{mode}/{cap}m/skipped``, plus the short
+``{group}/{metric}`` / ``{group}/{metric}_med`` keys of the dataset cap), ``metrics.csv`` and
+``metrics.md`` into the run folder, and prints the Markdown tables.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from pathlib import Path
 
 import hydra
 from hydra.utils import instantiate
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import Dataset
 
 from md4all.config import conf_dir
 from md4all.data import keys
 from md4all.data.conditions import EVAL_GROUPS, groups_of
+from md4all.data.io import write_bytes_atomic
+from md4all.eval.evaluator import ProtocolEvaluator
+from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
-from md4all.eval.results import metrics_table, write_metrics
+from md4all.eval.results import headline_keys, protocol_table, write_metrics
 from md4all.methods.build import load_module
 from md4all.runs import claim_run_dir
 
@@ -40,32 +49,65 @@ def constant_depth_table(dataset: Dataset, min_depth: float, max_depth: float) -
     return "\n".join(lines)
 
 
-def evaluate(cfg: DictConfig) -> dict[str, float]:
-    """Evaluate ``cfg.checkpoint`` on ``cfg.split`` of ``cfg.dataset``; returns the metrics."""
+def evaluation_caps(caps: Sequence[float] | None, dataset_cap: float) -> list[float]:
+    """The caps to evaluate: ``caps`` plus the dataset's own cap, ascending, without repeats.
+
+    Raises:
+        ValueError: a cap is not a positive number (names ``eval.caps``).
+    """
+    values = [float(dataset_cap)]
+    for cap in caps or []:
+        if isinstance(cap, bool) or not isinstance(cap, int | float) or cap <= 0:
+            raise ValueError(f"eval.caps must be positive numbers of metres, got {list(caps)}")
+        values.append(float(cap))
+    return sorted(set(values))
+
+
+def check_eval_config(cfg: DictConfig) -> None:
+    """Fail before any work on a bad split or ``eval`` key (names the key)."""
     if cfg.split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {cfg.split!r}")
+    unknown = [m for m in cfg.eval.print_modes if m not in MODES]
+    if unknown:
+        raise ValueError(f"eval.print_modes: unknown mode(s) {unknown}; choose from {MODES}")
+    if not cfg.eval.flip and any(m.startswith("pp") for m in cfg.eval.print_modes):
+        raise ValueError("eval.print_modes names pp modes but eval.flip=false computes none")
+
+
+def evaluate(cfg: DictConfig) -> dict[str, float]:
+    """Evaluate ``cfg.checkpoint`` on ``cfg.split`` of ``cfg.dataset``; returns the metrics."""
+    check_eval_config(cfg)
+    dataset_cap = float(cfg.dataset.eval.max_depth)
+    min_depth = float(cfg.dataset.eval.min_depth)
+    caps = evaluation_caps(OmegaConf.to_container(cfg.eval.caps) if cfg.eval.caps else None,
+                           dataset_cap)
     run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)
-    module = load_module(
-        cfg.checkpoint,
-        eval_min_depth=cfg.dataset.eval.min_depth,
-        eval_max_depth=cfg.dataset.eval.max_depth,
-    )
+    # The method's own clamp / sample pictures use the widest cap; the metrics clamp per cap.
+    overrides = {"eval_min_depth": min_depth, "eval_max_depth": caps[-1]}
+    if cfg.eval.normalization:
+        overrides["eval_normalization"] = OmegaConf.to_container(cfg.eval.normalization,
+                                                                 resolve=True)
+    module = load_module(cfg.checkpoint, **overrides)
     datamodule = instantiate(cfg.dataset.datamodule)
     datamodule.prepare_data()
     loader = datamodule.val_dataloader() if cfg.split == "val" else datamodule.test_dataloader()
+    evaluator = ProtocolEvaluator(module, caps=caps, min_depth=min_depth, flip=cfg.eval.flip)
     trainer = instantiate(cfg.trainer, logger=False, callbacks=[])
-    trainer.test(module, dataloaders=loader, verbose=False)
-    results = module.test_results
+    trainer.test(evaluator, dataloaders=loader, verbose=False)
+    results = {**headline_keys(evaluator.results, dataset_cap), **evaluator.results}
     json_path, _ = write_metrics(run_dir, results)
-    print(f"\n## {cfg.dataset.name} {cfg.split}: metric depth\n")
-    print(metrics_table(results))
-    print(f"\n## {cfg.dataset.name} {cfg.split}: per-image median scaling\n")
-    print(metrics_table(results, suffix="_med"))
+    modes = [m for m in cfg.eval.print_modes if cfg.eval.flip or not m.startswith("pp")]
+    sections = []
+    for cap in caps:
+        title = f"## {cfg.dataset.name} {cfg.split}, GT up to {cap_name(cap)}"
+        sections.append(f"{title}\n\n{protocol_table(results, cap, modes=modes)}")
+    report = "\n".join(sections)
+    write_bytes_atomic(run_dir / "metrics.md", report.encode(), overwrite=False)
+    print("\n" + report)
     if cfg.get("reference_constant"):
         print(f"\n## best single constant depth per condition ({cfg.split})\n")
-        print(constant_depth_table(datamodule.dataset(cfg.split), cfg.dataset.eval.min_depth,
-                                   cfg.dataset.eval.max_depth))
-    print(f"\nwritten: {json_path} (+ metrics.csv)")
+        print(constant_depth_table(datamodule.dataset(cfg.split), min_depth, dataset_cap))
+    print(f"\nwritten: {json_path} (+ metrics.csv, metrics.md)")
     return results
 
 

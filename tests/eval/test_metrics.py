@@ -12,9 +12,12 @@ from md4all.data.conditions import EVAL_GROUPS, groups_of
 from md4all.eval.metrics import (
     METRIC_NAMES,
     DepthMetrics,
+    ProtocolMetrics,
+    cap_name,
     compute_depth_metrics,
     flip_post_process,
     median_scale,
+    protocol_key,
 )
 
 
@@ -306,3 +309,133 @@ class TestDepthMetrics:
             metric.update(torch.ones(2, 2, 2), torch.ones(2, 1, 2, 2), ["a", "b"])
         with pytest.raises(ValueError, match="min_depth"):
             DepthMetrics(min_depth=10.0, max_depth=5.0)
+
+
+class TestProtocolMetrics:
+    """The full protocol: caps, modes, per-image means, skipped images."""
+
+    @staticmethod
+    def _one(pred, gt, caps=(40.0, 80.0), flip=False, pp=None, condition="day-clear"):
+        metric = ProtocolMetrics(caps=caps, flip=flip)
+        view = lambda t: torch.as_tensor(t, dtype=torch.float64).view(1, 1, 1, -1)  # noqa: E731
+        metric.update(view(pred), view(gt), [condition],
+                      depth_pp=None if pp is None else view(pp))
+        return metric.compute()
+
+    def test_cap_changes_exactly_the_pixels_it_should(self):
+        gt = [10.0, 39.9, 40.0, 60.0, 79.9, 80.0, 0.0]
+        pred = [12.0, 30.0, 5.0, 50.0, 70.0, 3.0, 9.0]
+        out = self._one(pred, gt)
+        assert out["raw/40m/all/abs_rel"] == pytest.approx(
+            compute_depth_metrics(torch.tensor([pred[:2]]), torch.tensor([gt[:2]]), 0.1, 40.0)[
+                "abs_rel"])
+        changed = list(pred)
+        changed[2] = changed[3] = changed[4] = 1000.0  # 40 <= gt < 80: only the 80 m cap sees them
+        changed[5] = changed[6] = 1e-3                 # gt = 80 and gt = 0: no cap sees them
+        again = self._one(changed, gt)
+        for name in METRIC_NAMES:
+            assert again[f"raw/40m/all/{name}"] == out[f"raw/40m/all/{name}"], name
+            assert again[f"med/40m/all/{name}"] == out[f"med/40m/all/{name}"], name
+        assert again["raw/80m/all/abs_rel"] != out["raw/80m/all/abs_rel"]
+        reference = reference_metrics(changed, gt, 0.1, 80.0)
+        for name in METRIC_NAMES:
+            assert again[f"raw/80m/all/{name}"] == pytest.approx(reference[name], rel=1e-12)
+
+    def test_prediction_clamped_to_each_cap(self):
+        # gt 30 with pred 70: clamped to 40 under the 40 m cap (abs_rel 1/3), to 70 under 80 m.
+        out = self._one([70.0], [30.0])
+        assert out["raw/40m/all/abs_rel"] == pytest.approx(10 / 30)
+        assert out["raw/80m/all/abs_rel"] == pytest.approx(40 / 30)
+
+    def test_per_image_mean_not_pixel_pooling(self):
+        # Image A: 1 valid pixel, abs_rel 1.0; image B: 3 valid pixels, abs_rel 0.
+        gt = torch.tensor([[10.0, 0.0, 0.0, 0.0], [10.0, 20.0, 30.0, 0.0]]).view(2, 1, 1, 4)
+        pred = torch.tensor([[20.0, 5.0, 5.0, 5.0], [10.0, 20.0, 30.0, 5.0]]).view(2, 1, 1, 4)
+        metric = ProtocolMetrics(caps=(80.0,), flip=False)
+        metric.update(pred, gt, ["day-clear", "day-clear"])
+        out = metric.compute()
+        pooled = float(((pred - gt).abs() / gt)[gt > 0].mean())
+        assert pooled == pytest.approx(0.25)
+        assert out["raw/80m/all/abs_rel"] == pytest.approx(0.5)  # (1.0 + 0.0) / 2
+        assert out["raw/80m/all/count"] == 2.0
+
+    def test_median_scaling_known_values(self):
+        # pred = gt / 4 except one outlier: the median ratio is exactly 4.
+        gt = [2.0, 4.0, 8.0, 16.0, 32.0]
+        pred = [0.5, 1.0, 2.0, 4.0, 1.0]
+        out = self._one(pred, gt, caps=(80.0,))
+        # median(gt) = 8, median(pred) = 1 (sorted 0.5, 1, 1, 2, 4): every pred is scaled by 8
+        scaled = [8.0 * p for p in pred]
+        expected = reference_metrics(scaled, gt, 0.1, 80.0)
+        for name in METRIC_NAMES:
+            assert out[f"med/80m/all/{name}"] == pytest.approx(expected[name], rel=1e-12), name
+        # the same image under the 10 m cap: gt {2, 4, 8}, pred {0.5, 1, 2} -> ratio 4, perfect
+        capped = self._one(pred, gt, caps=(10.0,))
+        assert capped["med/10m/all/abs_rel"] == pytest.approx(0.0, abs=1e-15)
+        assert capped["med/10m/all/a1"] == 1.0
+
+    def test_pp_modes_use_the_post_processed_depth(self):
+        gt = [5.0, 10.0, 20.0]
+        out = self._one([10.0, 20.0, 40.0], gt, caps=(80.0,), flip=True, pp=[5.0, 10.0, 20.0])
+        assert out["raw/80m/all/abs_rel"] == pytest.approx(1.0)
+        assert out["pp/80m/all/abs_rel"] == 0.0
+        assert out["med/80m/all/abs_rel"] == pytest.approx(0.0, abs=1e-15)
+        assert out["pp_med/80m/all/abs_rel"] == pytest.approx(0.0, abs=1e-15)
+        with pytest.raises(ValueError, match="depth_pp"):
+            ProtocolMetrics(caps=(80.0,)).update(torch.ones(1, 1, 1, 2), torch.ones(1, 1, 1, 2),
+                                                 ["day-clear"])
+
+    def test_skipped_per_cap_and_keys(self):
+        # image 1 has GT only beyond 40 m: skipped at 40 m, counted at 80 m.
+        gt = torch.tensor([[10.0, 20.0], [50.0, 60.0]]).view(2, 1, 1, 2)
+        metric = ProtocolMetrics(caps=(80, 40), flip=False)
+        metric.update(gt.clone(), gt, ["night-rain", "day-rain"])
+        out = metric.compute()
+        assert out["raw/40m/skipped"] == 1.0 and out["raw/80m/skipped"] == 0.0
+        assert out["raw/40m/all/count"] == 1.0 and out["raw/80m/all/count"] == 2.0
+        assert "raw/40m/day-rain/count" not in out and out["raw/80m/day-rain/count"] == 1.0
+        assert out["med/40m/night/count"] == out["raw/40m/night/count"] == 1.0
+        assert set(k.split("/")[0] for k in out) == {"raw", "med"}
+
+    def test_agrees_with_depth_metrics(self):
+        pred, gt = make_batch(5, 4, size=(6, 8))
+        pred = torch.nn.functional.avg_pool2d(pred, 2)  # exercise the upsampling
+        conditions = ["day-clear", "night-rain", "day-rain", "night-clear"]
+        legacy = DepthMetrics(max_depth=50.0)
+        legacy.update(pred, gt, conditions)
+        protocol = ProtocolMetrics(caps=(50.0,), flip=False)
+        protocol.update(pred, gt, conditions)
+        old, new = legacy.compute(), protocol.compute()
+        for group in EVAL_GROUPS:
+            for name in METRIC_NAMES:
+                assert new[f"raw/50m/{group}/{name}"] == pytest.approx(old[f"{group}/{name}"],
+                                                                       rel=1e-9)
+                assert new[f"med/50m/{group}/{name}"] == pytest.approx(
+                    old[f"{group}/{name}_med"], rel=1e-9)
+
+    def test_merge_state_and_validation(self):
+        pred_a, gt_a = make_batch(20, 2)
+        pred_b, gt_b = make_batch(21, 3)
+        cond_a, cond_b = ["day-clear", "night-rain"], ["day-rain", "night-clear", "day-clear"]
+        single = ProtocolMetrics(caps=(40, 80), flip=True)
+        single.update(torch.cat([pred_a, pred_b]), torch.cat([gt_a, gt_b]), cond_a + cond_b,
+                      depth_pp=torch.cat([pred_a, pred_b]) * 1.1)
+        first, second = ProtocolMetrics(caps=(40, 80)), ProtocolMetrics(caps=(40, 80))
+        first.update(pred_a, gt_a, cond_a, depth_pp=pred_a * 1.1)
+        second.update(pred_b, gt_b, cond_b, depth_pp=pred_b * 1.1)
+        first.merge_state(second)
+        merged, expected = first.compute(), single.compute()
+        assert merged.keys() == expected.keys()
+        for key, value in expected.items():
+            assert merged[key] == pytest.approx(value, rel=1e-12), key
+        with pytest.raises(ValueError, match="min_depth"):
+            ProtocolMetrics(caps=(0.05,))
+        with pytest.raises(ValueError, match="caps"):
+            ProtocolMetrics(caps=())
+
+    def test_key_names(self):
+        assert protocol_key("pp_med", 40.0, "night-rain", "a1") == "pp_med/40m/night-rain/a1"
+        assert protocol_key("raw", 52.5, "", "skipped") == "raw/52.5m/skipped"
+        assert cap_name(80) == "80m"
+        with pytest.raises(ValueError, match="mode"):
+            protocol_key("gt", 80, "all", "a1")

@@ -8,8 +8,17 @@ import math
 
 import pytest
 
-from md4all.eval.metrics import METRIC_NAMES
-from md4all.eval.results import metrics_table, write_metrics
+from md4all.eval.metrics import METRIC_NAMES, protocol_key
+from md4all.eval.results import (
+    caps_in,
+    groups_in,
+    headline_keys,
+    metrics_table,
+    protocol_blocks,
+    protocol_table,
+    select_block,
+    write_metrics,
+)
 
 
 def fake_metrics(groups: dict[str, float]) -> dict[str, float]:
@@ -116,3 +125,63 @@ class TestWriteMetrics:
         with pytest.raises(ValueError):
             write_metrics(tmp_path, {"all/count": 1.0, "all/abs_rel": math.nan})
         assert not (tmp_path / "metrics.json").exists()
+
+
+def fake_protocol(caps=(40.0, 80.0), modes=("raw", "pp", "med", "pp_med"),
+                  groups=("day-clear", "night", "all")) -> dict[str, float]:
+    """Protocol keys whose values encode (mode, cap, group, metric)."""
+    out: dict[str, float] = {}
+    for m, mode in enumerate(modes):
+        for cap in caps:
+            out[protocol_key(mode, cap, "", "skipped")] = float(m)
+            for g, group in enumerate(groups):
+                out[protocol_key(mode, cap, group, "count")] = 10.0 + g
+                for i, name in enumerate(METRIC_NAMES):
+                    out[protocol_key(mode, cap, group, name)] = m + cap / 100 + g / 10 + i / 1000
+    return out
+
+
+class TestProtocolResults:
+    def test_blocks_and_select(self):
+        metrics = {**fake_protocol(), "night/abs_rel": 1.0, "night/count": 3.0, "skipped": 0.0}
+        assert protocol_blocks(metrics)[:3] == [("raw", 40.0), ("raw", 80.0), ("pp", 40.0)]
+        assert caps_in(metrics) == [40.0, 80.0]
+        block = select_block(metrics, "pp_med", 40)
+        assert block["night/abs_rel"] == 3 + 0.4 + 0.1
+        assert block["skipped"] == 3.0 and "raw/40m/night/abs_rel" not in block
+        with pytest.raises(KeyError, match="60m"):
+            select_block(metrics, "raw", 60)
+        assert groups_in(metrics) == ["night"]  # protocol keys are not short groups
+
+    def test_headline_keys(self):
+        metrics = fake_protocol()
+        short = headline_keys(metrics, 80.0)
+        assert short["night/abs_rel"] == metrics["raw/80m/night/abs_rel"]
+        assert short["night/abs_rel_med"] == metrics["med/80m/night/abs_rel"]
+        assert short["all/count"] == 12.0 and short["skipped"] == 0.0
+        assert metrics_table(short).count("\n") == 2 + 3  # works on the short keys
+
+    def test_protocol_table(self):
+        rows = table_rows(protocol_table(fake_protocol(), 40.0, modes=["raw", "pp_med"]))
+        assert rows[0][:4] == ["group", "mode", "count", "AbsRel"]
+        assert [r[:2] for r in rows[2:8]] == [
+            ["day-clear", "raw"], ["day-clear", "pp_med"], ["night", "raw"],
+            ["night", "pp_med"], ["all", "raw"], ["all", "pp_med"]]
+        assert rows[2][3] == f"{0.4:.3f}" and rows[3][3] == f"{3.4:.3f}"
+        assert rows[4][2] == "11"
+        assert rows[-1] == ["Images without valid GT below 40m: 0"]
+        with pytest.raises(KeyError, match="cap 60m"):
+            protocol_table(fake_protocol(), 60.0)
+
+    def test_write_metrics_protocol_csv(self, tmp_path):
+        metrics = {**fake_protocol(caps=(50.0,), modes=("raw", "med")), "all/count": 12.0,
+                   "all/abs_rel": 0.5, "skipped": 0.0}
+        json_path, csv_path = write_metrics(tmp_path, metrics)
+        assert json.loads(json_path.read_text()) == metrics
+        with csv_path.open(newline="") as handle:
+            table = list(csv.DictReader(handle))
+        assert list(table[0]) == ["mode", "cap_m", "group", "count", *METRIC_NAMES, "skipped"]
+        assert [(r["mode"], r["cap_m"], r["group"]) for r in table] == [
+            ("raw", "50", "day-clear"), ("raw", "50", "night"), ("raw", "50", "all"),
+            ("med", "50", "day-clear"), ("med", "50", "night"), ("med", "50", "all")]
+        assert float(table[4]["a1"]) == metrics["med/50m/night/a1"]

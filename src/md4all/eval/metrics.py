@@ -2,6 +2,11 @@
 
 All per-image maths runs in float64. Aggregation is the per-image mean (sum of per-image metrics
 divided by the number of images), not pixel pooling, as in the authors' evaluator.
+
+:class:`DepthMetrics` is what training logs (raw and median-scaled at one cap);
+:class:`ProtocolMetrics` is the full evaluation protocol of ``md4all.evaluate``: several depth
+caps in one pass and the four modes ``raw``, ``pp`` (flip post-processed), ``med`` (per-image
+median scaling) and ``pp_med`` (both), keyed ``{mode}/{cap}m/{group}/{metric}``.
 """
 
 from __future__ import annotations
@@ -17,6 +22,10 @@ from md4all.data.conditions import EVAL_GROUPS
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
 MEDIAN_SUFFIX = "_med"
+# The evaluation modes and the authors' CSV suffixes they correspond to (spec §10).
+MODES = ("raw", "pp", "med", "pp_med")
+AUTHORS_SUFFIX = {"raw": "", "pp": "_pp", "med": "_gt", "pp_med": "_pp_gt"}
+_MEDIAN_MODE = {"raw": "med", "pp": "pp_med"}
 
 
 def _check_same_shape(pred: Tensor, gt: Tensor) -> None:
@@ -60,19 +69,32 @@ def compute_depth_metrics(
         raise ValueError(f"no valid ground-truth pixel in ({min_depth}, {max_depth})")
     g = gt[mask].to(torch.float64)
     p = pred[mask].to(torch.float64).clamp(min_depth, max_depth)
+    return dict(zip(METRIC_NAMES, pixel_metrics(g, p).tolist(), strict=True))
 
+
+def pixel_metrics(g: Tensor, p: Tensor) -> Tensor:
+    """The :data:`METRIC_NAMES` of one image from its valid pixels, as a ``[7]`` vector.
+
+    Args:
+        g: ground truth of the valid pixels, ``[N]`` (N > 0, all > 0).
+        p: prediction at the same pixels, ``[N]``, already clamped to the valid range.
+
+    Returns:
+        ``[abs_rel, sq_rel, rmse, rmse_log, a1, a2, a3]`` in the dtype of ``g`` (a1..a3 are
+        fractions).
+    """
     diff = g - p
     ratio = torch.maximum(g / p, p / g)
-    values = {
-        "abs_rel": (diff.abs() / g).mean(),
-        "sq_rel": (diff**2 / g).mean(),
-        "rmse": (diff**2).mean().sqrt(),
-        "rmse_log": ((g.log() - p.log()) ** 2).mean().sqrt(),
-        "a1": (ratio < 1.25).to(torch.float64).mean(),
-        "a2": (ratio < 1.25**2).to(torch.float64).mean(),
-        "a3": (ratio < 1.25**3).to(torch.float64).mean(),
-    }
-    return {name: float(values[name]) for name in METRIC_NAMES}
+    sq = diff**2
+    return torch.stack([
+        (diff.abs() / g).mean(),
+        (sq / g).mean(),
+        sq.mean().sqrt(),
+        ((g.log() - p.log()) ** 2).mean().sqrt(),
+        (ratio < 1.25).to(g.dtype).mean(),
+        (ratio < 1.25**2).to(g.dtype).mean(),
+        (ratio < 1.25**3).to(g.dtype).mean(),
+    ])
 
 
 def median_scale(
@@ -243,4 +265,170 @@ class DepthMetrics(Metric):
                 if self.median_scaling:
                     out[f"{group}/{name}{MEDIAN_SUFFIX}"] = float(self.sums_med[g, m] / count)
         out["skipped"] = float(self.skipped)
+        return out
+
+
+def cap_name(cap: float) -> str:
+    """The key segment of a depth cap: ``80.0 -> "80m"``, ``52.5 -> "52.5m"``."""
+    cap = float(cap)
+    return f"{int(cap)}m" if cap.is_integer() else f"{cap:g}m"
+
+
+def protocol_key(mode: str, cap: float, group: str, name: str) -> str:
+    """The ``metrics.json`` key of one number: ``{mode}/{cap}m/{group}/{name}``.
+
+    ``name`` is a metric of :data:`METRIC_NAMES` or ``count``; the skipped-image tally of a
+    (mode, cap) block is ``{mode}/{cap}m/skipped`` (pass ``group=""``, ``name="skipped"``).
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    prefix = f"{mode}/{cap_name(cap)}"
+    return f"{prefix}/{name}" if not group else f"{prefix}/{group}/{name}"
+
+
+class ProtocolMetrics(Metric):
+    """The evaluation protocol of spec §10: every (mode, cap, group) per-image mean in one pass.
+
+    For each image and each cap ``c`` the valid pixels are ``min_depth < gt < c``; an image with
+    none is skipped for that cap (tallied in ``{mode}/{c}m/skipped``) and counted nowhere. Modes:
+
+    - ``raw``: the predicted depth, clamped to ``[min_depth, c]``;
+    - ``pp``: the flip post-processed depth (``depth_pp``), clamped;
+    - ``med`` / ``pp_med``: the same scaled per image by ``median(gt) / median(pred)`` over
+      that cap's valid pixels, then clamped.
+
+    A frame counts in every group whose substring occurs in its condition label (as
+    :class:`DepthMetrics`). States are per-image sums with ``dist_reduce_fx="sum"``, so the
+    metric reduces across processes; :meth:`compute` divides once.
+
+    Args:
+        caps: GT depth caps in metres (``max_depth`` of each evaluation), e.g. ``(40, 50, 60, 80)``.
+        min_depth: lower GT bound (authors: 0.1 m).
+        groups: evaluation group name -> condition substring.
+        flip: whether ``pp`` / ``pp_med`` are computed (``update`` then needs ``depth_pp``).
+
+    Example:
+        >>> m = ProtocolMetrics(caps=(40, 80), flip=False)
+        >>> gt = torch.tensor([[[[10.0, 60.0]]]])
+        >>> m.update(torch.tensor([[[[20.0, 60.0]]]]), gt, ["day-clear"])
+        >>> out = m.compute()
+        >>> out["raw/40m/all/abs_rel"], out["raw/80m/all/abs_rel"]
+        (1.0, 0.5)
+    """
+
+    is_differentiable = False
+    higher_is_better = None
+    full_state_update = False
+
+    def __init__(
+        self,
+        caps: Sequence[float] = (80.0,),
+        min_depth: float = 0.1,
+        groups: Mapping[str, str] = EVAL_GROUPS,
+        flip: bool = True,
+        **kwargs,
+    ) -> None:
+        super().__init__(**kwargs)
+        caps = sorted({float(c) for c in caps})
+        if not caps:
+            raise ValueError("caps must name at least one maximum GT depth")
+        if not 0 <= min_depth < caps[0]:
+            raise ValueError(f"need 0 <= min_depth < every cap, got {min_depth} and caps {caps}")
+        if not groups:
+            raise ValueError("groups must name at least one evaluation group")
+        self.caps = tuple(caps)
+        self.min_depth = float(min_depth)
+        self.groups = dict(groups)
+        self.group_names = tuple(self.groups)
+        self.flip = flip
+        self.modes = MODES if flip else ("raw", "med")
+        shape = (len(self.caps), len(self.modes), len(self.group_names), len(METRIC_NAMES))
+        self.add_state("sums", torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state(
+            "counts",
+            torch.zeros((len(self.caps), len(self.group_names)), dtype=torch.long),
+            dist_reduce_fx="sum",
+        )
+        self.add_state(
+            "skipped", torch.zeros(len(self.caps), dtype=torch.long), dist_reduce_fx="sum"
+        )
+
+    def _group_mask(self, condition: str) -> Tensor:
+        member = [sub in condition for sub in self.groups.values()]
+        return torch.tensor(member, dtype=torch.bool, device=self.counts.device)
+
+    def _to_gt_size(self, depth: Tensor, gt: Tensor, name: str) -> Tensor:
+        if depth.ndim != 4 or depth.shape[1] != 1 or depth.shape[0] != gt.shape[0]:
+            raise ValueError(
+                f"{name} must be [B,1,h,w] with B={gt.shape[0]}, got {tuple(depth.shape)}"
+            )
+        depth = depth.to(torch.float64)
+        if depth.shape[-2:] != gt.shape[-2:]:
+            depth = F.interpolate(depth, size=gt.shape[-2:], mode="bilinear", align_corners=True)
+        return depth
+
+    def update(
+        self,
+        depth: Tensor,
+        gt: Tensor,
+        conditions: Sequence[str],
+        depth_pp: Tensor | None = None,
+    ) -> None:
+        """Add a batch.
+
+        Args:
+            depth: predicted depth in metres, ``[B,1,h,w]``; bilinearly upsampled
+                (``align_corners=True``, float64) to the GT size when the sizes differ.
+            gt: ground-truth depth, ``[B,1,Hg,Wg]`` (0 = no measurement).
+            conditions: one condition label per image.
+            depth_pp: flip post-processed depth, ``[B,1,h,w]``; required when ``flip``.
+        """
+        if gt.ndim != 4 or gt.shape[1] != 1:
+            raise ValueError(f"gt must be [B,1,Hg,Wg], got {tuple(gt.shape)}")
+        if len(conditions) != gt.shape[0]:
+            raise ValueError(f"got {len(conditions)} conditions for a batch of {gt.shape[0]}")
+        if self.flip and depth_pp is None:
+            raise ValueError("flip=True needs depth_pp (the flip post-processed depth)")
+        preds = [self._to_gt_size(depth, gt, "depth")]
+        if self.flip:
+            preds.append(self._to_gt_size(depth_pp, gt, "depth_pp"))
+        widest = valid_mask(gt[:, 0], self.min_depth, self.caps[-1])
+        for i, condition in enumerate(conditions):
+            mask = widest[i]
+            g_all = gt[i, 0][mask].to(torch.float64)
+            p_all = [pred[i, 0][mask] for pred in preds]
+            rows = self._group_mask(condition)
+            for c, cap in enumerate(self.caps):
+                keep = g_all < cap
+                if not bool(keep.any()):
+                    self.skipped[c] += 1
+                    continue
+                self.counts[c, rows] += 1
+                g = g_all[keep]
+                g_median = g.median()
+                for base, p in zip(("raw", "pp"), p_all, strict=False):
+                    p = p[keep]
+                    p_median = p.median()
+                    if not bool(p_median > 0):
+                        raise ValueError(
+                            f"median of the predicted depth must be > 0, got {float(p_median)}"
+                        )
+                    scaled = p * (g_median / p_median)
+                    for mode, values in ((base, p), (_MEDIAN_MODE[base], scaled)):
+                        v = self.modes.index(mode)
+                        self.sums[c, v, rows] += pixel_metrics(g, values.clamp(self.min_depth, cap))
+
+    def compute(self) -> dict[str, float]:
+        """Flat means keyed by :func:`protocol_key`; groups without images are omitted."""
+        out: dict[str, float] = {}
+        for c, cap in enumerate(self.caps):
+            for v, mode in enumerate(self.modes):
+                for g, group in enumerate(self.group_names):
+                    count = int(self.counts[c, g])
+                    if count == 0:
+                        continue
+                    out[protocol_key(mode, cap, group, "count")] = float(count)
+                    for m, name in enumerate(METRIC_NAMES):
+                        out[protocol_key(mode, cap, group, name)] = float(self.sums[c, v, g, m] / count)
+                out[protocol_key(mode, cap, "", "skipped")] = float(self.skipped[c])
         return out

@@ -1,6 +1,13 @@
-"""Result files and paper-style tables from the flat dict of :class:`DepthMetrics`.
+"""Result files and paper-style tables from the flat metric dicts.
 
-Keys look like ``"night/abs_rel"``, ``"night/abs_rel_med"``, ``"night/count"`` and ``"skipped"``.
+Two key layouts:
+
+- the short keys of :class:`DepthMetrics` (training's val/test logs): ``"night/abs_rel"``,
+  ``"night/abs_rel_med"``, ``"night/count"`` and ``"skipped"``;
+- the protocol keys of :class:`ProtocolMetrics` (``md4all.evaluate``):
+  ``"{mode}/{cap}m/{group}/{metric}"``, ``"{mode}/{cap}m/{group}/count"`` and
+  ``"{mode}/{cap}m/skipped"``, e.g. ``"pp_med/40m/night-rain/a1"``. :func:`select_block` turns
+  one (mode, cap) block back into short keys, so every short-key table works on it.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from md4all.data.io import write_bytes_atomic
-from md4all.eval.metrics import MEDIAN_SUFFIX, METRIC_NAMES
+from md4all.eval.metrics import MEDIAN_SUFFIX, METRIC_NAMES, MODES, cap_name
 
 GROUP_ORDER = ("day-clear", "night", "day-rain", "night-rain", "all")
 PERCENT_METRICS = frozenset({"a1", "a2", "a3"})
@@ -28,8 +35,10 @@ _HEADERS = {
 
 
 def groups_in(metrics: Mapping[str, float]) -> list[str]:
-    """Groups that have a ``{group}/count`` key: :data:`GROUP_ORDER` first, others after."""
-    present = [key[: -len("/count")] for key in metrics if key.endswith("/count")]
+    """Groups that have a short ``{group}/count`` key: :data:`GROUP_ORDER` first, others after
+    (protocol keys such as ``raw/80m/night/count`` are not groups)."""
+    present = [key[: -len("/count")] for key in metrics
+               if key.endswith("/count") and key.count("/") == 1]
     known = [g for g in GROUP_ORDER if g in present]
     return known + [g for g in present if g not in GROUP_ORDER]
 
@@ -131,7 +140,9 @@ def write_metrics(
 ) -> tuple[Path, Path]:
     """Write ``metrics.json`` (the flat dict, sorted keys) and ``metrics.csv`` into ``run_dir``.
 
-    Both files are checked before either is written, and each is written atomically.
+    The CSV is :func:`protocol_csv` when the dict holds protocol keys (one row per mode, cap and
+    group), else :func:`metrics_csv`. Both files are checked before either is written, and each
+    is written atomically.
 
     Returns:
         ``(json_path, csv_path)``.
@@ -150,6 +161,104 @@ def write_metrics(
                 )
     flat = {key: float(value) for key, value in metrics.items()}
     text = json.dumps(flat, sort_keys=True, indent=2, allow_nan=False) + "\n"
+    table = protocol_csv(flat) if protocol_blocks(flat) else metrics_csv(flat)
     write_bytes_atomic(json_path, text.encode(), overwrite=overwrite)
-    write_bytes_atomic(csv_path, metrics_csv(flat).encode(), overwrite=overwrite)
+    write_bytes_atomic(csv_path, table.encode(), overwrite=overwrite)
     return json_path, csv_path
+
+
+def protocol_blocks(metrics: Mapping[str, float]) -> list[tuple[str, float]]:
+    """The ``(mode, cap)`` blocks present in protocol keys, modes in :data:`MODES` order and
+    caps ascending (a block exists when its ``{mode}/{cap}m/skipped`` key does)."""
+    found = set()
+    for key in metrics:
+        parts = key.split("/")
+        if len(parts) == 3 and parts[0] in MODES and parts[2] == "skipped" and parts[1][-1:] == "m":
+            try:
+                found.add((parts[0], float(parts[1][:-1])))
+            except ValueError:
+                continue
+    return sorted(found, key=lambda block: (MODES.index(block[0]), block[1]))
+
+
+def caps_in(metrics: Mapping[str, float]) -> list[float]:
+    """The depth caps of the protocol keys, ascending."""
+    return sorted({cap for _, cap in protocol_blocks(metrics)})
+
+
+def select_block(metrics: Mapping[str, float], mode: str, cap: float) -> dict[str, float]:
+    """One (mode, cap) block of protocol keys as short keys (``"night/abs_rel"``, ``"skipped"``).
+
+    Raises:
+        KeyError: the block is absent (names the modes and caps that are present).
+    """
+    prefix = f"{mode}/{cap_name(cap)}/"
+    block = {key[len(prefix):]: value for key, value in metrics.items() if key.startswith(prefix)}
+    if "skipped" not in block:
+        present = ", ".join(f"{m}@{cap_name(c)}" for m, c in protocol_blocks(metrics)) or "none"
+        raise KeyError(f"no metrics for mode {mode!r} at cap {cap_name(cap)} (present: {present})")
+    return block
+
+
+def headline_keys(metrics: Mapping[str, float], cap: float) -> dict[str, float]:
+    """The short keys training logs (``{group}/{metric}``: raw, ``..._med``: median-scaled,
+    ``{group}/count``, ``skipped``) taken from the protocol blocks ``raw`` and ``med`` at
+    ``cap``; ``metrics.json`` carries them next to the protocol keys."""
+    raw, med = select_block(metrics, "raw", cap), select_block(metrics, "med", cap)
+    out = dict(raw)
+    for key, value in med.items():
+        group, _, name = key.rpartition("/")
+        if group and name in METRIC_NAMES:
+            out[f"{group}/{name}{MEDIAN_SUFFIX}"] = value
+    return out
+
+
+def protocol_table(
+    metrics: Mapping[str, float],
+    cap: float,
+    modes: Sequence[str] | None = None,
+    groups: Sequence[str] | None = None,
+    metric_names: Sequence[str] = METRIC_NAMES,
+) -> str:
+    """A Markdown table of one cap: a row per (group, mode), columns count + metrics.
+
+    Args:
+        metrics: protocol keys (``ProtocolMetrics.compute`` / ``metrics.json``).
+        cap: the depth cap, metres.
+        modes: rows per group in this order (``None``: every mode present at ``cap``).
+        groups: groups in this order (``None``: those present, paper order).
+        metric_names: columns (a1..a3 printed as percentages).
+
+    Raises:
+        KeyError: a requested mode, cap, group or metric is missing (names it).
+    """
+    present = [m for m, c in protocol_blocks(metrics) if c == float(cap)]
+    modes = list(modes) if modes is not None else present
+    if not modes:
+        raise KeyError(f"no metrics at cap {cap_name(cap)} (caps present: {caps_in(metrics)})")
+    blocks = {mode: select_block(metrics, mode, cap) for mode in modes}
+    rows = list(groups) if groups is not None else groups_in(blocks[modes[0]])
+    header = ["group", "mode", "count"] + [_HEADERS.get(n, n) for n in metric_names]
+    lines = ["| " + " | ".join(header) + " |", "|---|---|" + "---:|" * (len(header) - 2)]
+    for group in rows:
+        for mode in modes:
+            block = blocks[mode]
+            cells = [group, mode, str(int(_lookup(block, f"{group}/count")))]
+            cells += [_format(n, _lookup(block, f"{group}/{n}")) for n in metric_names]
+            lines.append("| " + " | ".join(cells) + " |")
+    skipped = int(blocks[modes[0]]["skipped"])
+    return "\n".join(lines) + f"\n\nImages without valid GT below {cap_name(cap)}: {skipped}\n"
+
+
+def protocol_csv(metrics: Mapping[str, float]) -> str:
+    """CSV text of the protocol keys: columns mode, cap_m, group, count, the metrics, skipped."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["mode", "cap_m", "group", "count", *METRIC_NAMES, "skipped"])
+    for mode, cap in protocol_blocks(metrics):
+        block = select_block(metrics, mode, cap)
+        for group in groups_in(block):
+            writer.writerow([mode, f"{cap:g}", group, int(block[f"{group}/count"]),
+                             *(block.get(f"{group}/{n}", "") for n in METRIC_NAMES),
+                             int(block["skipped"])])
+    return buffer.getvalue()

@@ -1,0 +1,193 @@
+"""Tests for md4all.eval.evaluator and md4all.evaluate: prediction hooks, flip post-processing
+end to end, the Lightning evaluation pass and the metrics.json of ``md4all.evaluate``."""
+
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+from pathlib import Path
+
+import lightning as L
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from torch import nn
+from torch.utils.data import DataLoader
+
+from md4all.config import conf_dir
+from md4all.data import keys
+from md4all.eval.evaluator import ProtocolEvaluator, flip_post_processed_depth, predict_depth
+from md4all.eval.metrics import MODES, ProtocolMetrics, flip_post_process
+from md4all.evaluate import evaluate, evaluation_caps
+from md4all.methods.build import build_module
+
+
+class PositionDepth(nn.Module):
+    """Disparity 1 + column index whatever the image: not flip-equivariant, so pp != raw."""
+
+    def predict_depth(self, image: torch.Tensor, conditions) -> torch.Tensor:
+        batch, _, height, width = image.shape
+        disp = 1.0 + torch.arange(width, dtype=image.dtype).expand(batch, 1, height, width)
+        return 1.0 / disp
+
+
+class ContentDepth(nn.Module):
+    """Depth = 1 + 10 * red channel: flip-equivariant, so pp == raw."""
+
+    def predict_depth(self, image: torch.Tensor, conditions) -> torch.Tensor:
+        return 1.0 + 10.0 * image[:, :1]
+
+
+def _compose(name: str, *overrides: str):
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose(name, overrides=["paths.root_dir=/tmp", "paths.run_dir=/tmp/x",
+                                        *overrides])
+
+
+class TestFlipPostProcessedDepth:
+    def test_known_columns_of_a_position_dependent_model(self):
+        width = 41
+        image = torch.rand(2, 3, 3, width, generator=torch.Generator().manual_seed(0))
+        depth, depth_pp = flip_post_processed_depth(PositionDepth(), image, ["day-clear"] * 2)
+        disp = 1.0 + torch.arange(width, dtype=torch.float32)
+        mirrored = disp.flip(0)  # the mirrored image's prediction, mirrored back
+        fused = 1.0 / depth_pp[0, 0, 0]
+        torch.testing.assert_close(1.0 / depth[0, 0, 0], disp)
+        # W = 41: columns 0-2 take the mirrored prediction, 38-40 the original, 4-36 the mean.
+        torch.testing.assert_close(fused[:3], mirrored[:3])
+        torch.testing.assert_close(fused[38:], disp[38:])
+        torch.testing.assert_close(fused[4:37], 0.5 * (disp[4:37] + mirrored[4:37]))
+        torch.testing.assert_close(fused[3], 0.5 * mirrored[3] + 0.25 * (disp[3] + mirrored[3]))
+        expected = flip_post_process(1.0 / depth, torch.flip(1.0 / depth, dims=[-1]))
+        torch.testing.assert_close(1.0 / depth_pp, expected)
+
+    def test_equivariant_model_is_unchanged(self):
+        image = torch.rand(1, 3, 4, 9, generator=torch.Generator().manual_seed(1))
+        depth, depth_pp = flip_post_processed_depth(ContentDepth(), image, ["night-clear"])
+        torch.testing.assert_close(depth_pp, depth)
+
+
+class TestPredictDepth:
+    def test_evaluation_depth_hook_without_its_own_flip_average(self):
+        calls = []
+
+        class Supervisedish(nn.Module):
+            def evaluation_depth(self, image, conditions, flip_average=None):
+                calls.append(flip_average)
+                return torch.full((image.shape[0], 1, 2, 2), 7.0)
+
+        out = predict_depth(Supervisedish(), torch.zeros(3, 3, 2, 2), ["a", "b", "c"])
+        assert calls == [False] and out.shape == (3, 1, 2, 2)
+
+    def test_depth_net_layout_uses_the_evaluation_normaliser(self):
+        cfg = _compose("train", "dataset=synthetic")
+        depth_net = instantiate(cfg.model.depth_net).eval()
+        entered = []
+
+        class Methodish(nn.Module):
+            def __init__(self) -> None:
+                super().__init__()
+                self.depth_net = depth_net
+
+            @contextmanager
+            def evaluation_normalizer(self):
+                entered.append(True)
+                yield
+
+        image = torch.rand(1, 3, 64, 128, generator=torch.Generator().manual_seed(2))
+        with torch.no_grad():
+            out = predict_depth(Methodish(), image, ["day-clear"])
+            expected = 1.0 / depth_net(image, ["day-clear"])[0]
+        assert entered == [True]
+        torch.testing.assert_close(out, expected)
+
+    def test_unsupported_method(self):
+        class Bare(nn.Module):
+            depth_net = nn.Identity()
+
+        with pytest.raises(TypeError, match="predict_depth"):
+            predict_depth(Bare(), torch.zeros(1, 3, 2, 2), ["day-clear"])
+
+
+def test_protocol_evaluator_through_trainer() -> None:
+    gen = torch.Generator().manual_seed(3)
+    items = []
+    for condition in ["day-clear", "night-rain", "day-rain", "night-clear"]:
+        gt = torch.rand(1, 8, 12, generator=gen) * 70 + 1
+        gt[:, :2] = 0.0
+        items.append({keys.IMAGE: {0: torch.rand(3, 4, 6, generator=gen)},
+                      keys.CONDITION: condition, keys.DEPTH_GT: gt})
+    loader = DataLoader(items, batch_size=2)
+    evaluator = ProtocolEvaluator(PositionDepth(), caps=(40, 80))
+    trainer = L.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, enable_checkpointing=False)
+    trainer.test(evaluator, dataloaders=loader, verbose=False)
+    reference = ProtocolMetrics(caps=(40, 80))
+    for batch in loader:
+        image = batch[keys.IMAGE][0]
+        depth, depth_pp = flip_post_processed_depth(PositionDepth(), image,
+                                                    batch[keys.CONDITION])
+        reference.update(depth, batch[keys.DEPTH_GT], batch[keys.CONDITION], depth_pp=depth_pp)
+    expected = reference.compute()
+    assert evaluator.results.keys() == expected.keys()
+    for key, value in expected.items():
+        assert evaluator.results[key] == pytest.approx(value, rel=1e-12), key
+    assert evaluator.results["pp/40m/all/abs_rel"] != evaluator.results["raw/40m/all/abs_rel"]
+
+
+def test_evaluation_caps() -> None:
+    assert evaluation_caps([80, 40, 60], 50.0) == [40.0, 50.0, 60.0, 80.0]
+    assert evaluation_caps(None, 80.0) == [80.0]
+    with pytest.raises(ValueError, match="eval.caps"):
+        evaluation_caps([0, 40], 80.0)
+
+
+@pytest.fixture(scope="module")
+def untrained_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A checkpoint of an untrained small baseline in md4all.train's format."""
+    cfg = _compose("train", "dataset=synthetic", "model.encoder.weights=null")
+    torch.manual_seed(0)
+    module = build_module(cfg.model, cfg.method)
+    path = tmp_path_factory.mktemp("ckpt") / "untrained.ckpt"
+    torch.save({"state_dict": module.state_dict(),
+                "hyper_parameters": {"build_config": module.hparams["build_config"]}}, path)
+    return path
+
+
+def test_evaluate_writes_every_mode_cap_and_condition(
+        untrained_checkpoint: Path, tiny_world: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    run_dir = tmp_path / "eval"
+    cfg = _compose("evaluate", "dataset=synthetic", "dataset.world.preset=tiny",
+                   f"paths.data_dir={tiny_world.parents[1]}", f"paths.run_dir={run_dir}",
+                   f"checkpoint={untrained_checkpoint}", "dataset.datamodule.num_workers=0",
+                   "trainer.enable_progress_bar=false", "eval.caps=[40,60]", "split=test")
+    results = evaluate(cfg)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics == pytest.approx(results)
+    for mode in MODES:
+        for cap in ("40m", "60m", "80m"):  # 80: the dataset's own cap, always evaluated
+            assert f"{mode}/{cap}/skipped" in metrics
+            for group in ("day-clear", "night", "day-rain", "night-rain", "all"):
+                for name in ("count", "abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"):
+                    assert f"{mode}/{cap}/{group}/{name}" in metrics
+    # the short keys training logs: raw and med at the dataset cap
+    assert metrics["night/abs_rel"] == metrics["raw/80m/night/abs_rel"]
+    assert metrics["night/abs_rel_med"] == metrics["med/80m/night/abs_rel"]
+    assert metrics["skipped"] == metrics["raw/80m/skipped"]
+    assert metrics["raw/40m/all/abs_rel"] != metrics["raw/80m/all/abs_rel"]
+    out = capsys.readouterr().out
+    assert "GT up to 40m" in out and "| night-rain | pp_med |" in out
+    assert (run_dir / "metrics.md").read_text().strip() in out
+    csv_lines = (run_dir / "metrics.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("mode,cap_m,group,count,abs_rel")
+    assert len(csv_lines) == 1 + 4 * 3 * 5
+
+
+def test_evaluate_rejects_bad_keys(untrained_checkpoint: Path, tmp_path: Path) -> None:
+    cfg = _compose("evaluate", "dataset=synthetic", f"checkpoint={untrained_checkpoint}",
+                   f"paths.run_dir={tmp_path / 'e'}", "eval.print_modes=[raw,gt]")
+    with pytest.raises(ValueError, match="eval.print_modes"):
+        evaluate(cfg)
+    assert not (tmp_path / "e").exists()  # failed before any work
