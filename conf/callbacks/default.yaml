@@ -7,6 +7,18 @@ checkpoint:
   save_top_k: 1
   save_last: true
   auto_insert_metric_name: false
+  enable_version_counter: false   # both checkpoint callbacks write the one last.ckpt
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch
+# Exact resume: last.ckpt every N training steps as well (a run killed at any point loses at most
+# N steps), holding the main process's random generator states (md4all.data.sampling).
+last_every_n_steps:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.run_dir}/checkpoints
+  save_top_k: 0
+  save_last: true
+  every_n_train_steps: 100
+  enable_version_counter: false
+rng_states:
+  _target_: md4all.data.sampling.RNGStateCallback

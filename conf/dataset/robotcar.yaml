@@ -56,6 +56,7 @@ dataset:
     batch_size: 16
     eval_batch_size: 16
     num_workers: 8
+    seed: ${seed}                # training order + per-sample augmentation seeds (exact resume)
     repeat: 2                     # authors' TRAINING.REPEAT: one epoch = 2 passes
     mixing: ${mixing}
     noise: ${augmentation.noise}

@@ -70,6 +70,7 @@ dataset:
     batch_size: 8
     eval_batch_size: 16
     num_workers: 1               # the 2 cores train; one worker keeps up
+    seed: ${seed}                # training order + per-sample augmentation seeds (exact resume)
     repeat: 1
     mixing: ${mixing}
     noise: ${augmentation.noise}

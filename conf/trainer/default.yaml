@@ -15,3 +15,13 @@ benchmark: true
 num_sanity_val_steps: 0
 enable_progress_bar: true
 default_root_dir: ${paths.run_dir}
+# Our samplers shard over ranks themselves (md4all.data.sampling): training order and
+# augmentations per (seed, epoch, index), val/test without padded duplicates.
+use_distributed_sampler: false
+# md4all's own keys (taken out before lightning.Trainer is built, md4all.train.make_trainer):
+skip_nonfinite: false      # NaN/Inf loss: false stops the run naming step and samples; true skips the batch (counted)
+compile: false             # torch.compile the trained networks in place (state-dict keys unchanged)
+# Checkpoints are written atomically (temporary file + rename: a kill during a save never leaves
+# a corrupt last.ckpt) and loaded with torch.load(weights_only=True) (md4all.checkpoint_io).
+plugins:
+  - _target_: md4all.checkpoint_io.AtomicCheckpointIO

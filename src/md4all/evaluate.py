@@ -30,7 +30,7 @@ from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
 from md4all.eval.results import headline_keys, protocol_table, write_metrics
 from md4all.methods.build import load_module
-from md4all.runs import claim_run_dir
+from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
 
 log = logging.getLogger(__name__)
 
@@ -81,20 +81,24 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     min_depth = float(cfg.dataset.eval.min_depth)
     caps = evaluation_caps(OmegaConf.to_container(cfg.eval.caps) if cfg.eval.caps else None,
                            dataset_cap)
-    run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)
     # The method's own clamp / sample pictures use the widest cap; the metrics clamp per cap.
     overrides = {"eval_min_depth": min_depth, "eval_max_depth": caps[-1]}
     if cfg.eval.normalization:
         overrides["eval_normalization"] = OmegaConf.to_container(cfg.eval.normalization,
                                                                  resolve=True)
     module = load_module(cfg.checkpoint, **overrides)
+    run_dir = Path(cfg.paths.run_dir)  # claimed once the checkpoint has loaded safely
+    if not is_launched_rank():  # with trainer=ddp, rank 0 claims the folder and writes results
+        run_dir = claim_run_dir(run_dir, cfg)
     datamodule = instantiate(cfg.dataset.datamodule)
     datamodule.prepare_data()
     loader = datamodule.val_dataloader() if cfg.split == "val" else datamodule.test_dataloader()
     evaluator = ProtocolEvaluator(module, caps=caps, min_depth=min_depth, flip=cfg.eval.flip)
-    trainer = instantiate(cfg.trainer, logger=False, callbacks=[])
+    trainer, _ = make_trainer(cfg.trainer, logger=False, callbacks=[])
     trainer.test(evaluator, dataloaders=loader, verbose=False)
     results = {**headline_keys(evaluator.results, dataset_cap), **evaluator.results}
+    if not trainer.is_global_zero:  # metrics are reduced over ranks: rank 0 reports them
+        return results
     json_path, _ = write_metrics(run_dir, results)
     modes = [m for m in cfg.eval.print_modes if cfg.eval.flip or not m.startswith("pp")]
     sections = []

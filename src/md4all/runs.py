@@ -1,9 +1,13 @@
-"""Run directories: one per run, never reused, holding the resolved config."""
+"""Run directories (one per run, never reused, holding the resolved config) and the Trainer."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
+import lightning as L
+from hydra.utils import instantiate
+from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 PROTECTED = ("config.yaml", "checkpoints", "metrics.json", "metrics.csv")
@@ -25,3 +29,20 @@ def claim_run_dir(run_dir: Path, cfg: DictConfig) -> Path:
         )
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     return run_dir
+
+
+#: ``trainer.*`` keys that are md4all's, not ``lightning.Trainer``'s (see conf/trainer/default.yaml).
+OWN_TRAINER_KEYS = ("skip_nonfinite", "compile")
+
+
+def make_trainer(trainer_cfg: DictConfig, **kwargs: Any) -> tuple[L.Trainer, dict[str, Any]]:
+    """Build ``lightning.Trainer`` from ``cfg.trainer``; returns it and md4all's own keys."""
+    plain = OmegaConf.to_container(trainer_cfg, resolve=True)
+    assert isinstance(plain, dict)
+    own = {key: plain.pop(key) for key in OWN_TRAINER_KEYS if key in plain}
+    return instantiate(plain, **kwargs), own
+
+
+def is_launched_rank() -> bool:
+    """True in the processes a distributed launcher started besides global rank 0."""
+    return rank_zero_only.rank != 0

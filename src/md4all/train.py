@@ -15,9 +15,10 @@ import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
 from md4all.config import conf_dir
 from md4all.methods.build import build_module, resolve_checkpoint
-from md4all.runs import claim_run_dir
+from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
 
 log = logging.getLogger(__name__)
 
@@ -28,10 +29,14 @@ def instantiate_group(group: DictConfig | None) -> list:
 
 
 def check_inputs(cfg: DictConfig) -> None:
-    """Fail before any work when the config names a file that is missing.
+    """Fail before any work when the config names a file that is missing or unsafe.
+
+    Checkpoint files are read with ``torch.load(weights_only=True)`` (memory-mapped): pickled
+    code is refused, never run.
 
     Raises:
-        ValueError: a distillation method without ``method.teacher``.
+        ValueError: a distillation method without ``method.teacher``; a named file that does
+            not load safely, or a ``ckpt_path`` that cannot resume a run (names key and file).
         FileNotFoundError: naming the config key and the missing path.
     """
     method = cfg.method
@@ -42,27 +47,38 @@ def check_inputs(cfg: DictConfig) -> None:
                 ".ckpt> (in the ablation sweep: the A4 row's run folder)"
             )
         try:
-            resolve_checkpoint(method.teacher)
-        except FileNotFoundError as error:
-            raise FileNotFoundError(f"method.teacher={method.teacher}: {error}") from error
-    if cfg.get("ckpt_path") and not Path(cfg.ckpt_path).is_file():
-        raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint file")
+            teacher = resolve_checkpoint(method.teacher)
+        except (FileNotFoundError, ValueError) as error:
+            raise type(error)(f"method.teacher={method.teacher}: {error}") from error
+        validate_checkpoint(teacher, "method.teacher", require=("state_dict",))
+    if cfg.get("ckpt_path"):
+        validate_checkpoint(cfg.ckpt_path, "ckpt_path", require=RESUME_KEYS)
     weights = cfg.model.encoder.get("weights")
-    if weights and "://" not in str(weights) and not Path(weights).is_file():
-        raise FileNotFoundError(f"model.encoder.weights={weights}: no such file")
+    if weights and "://" not in str(weights):
+        validate_checkpoint(weights, "model.encoder.weights")
 
 
 def train(cfg: DictConfig) -> L.Trainer:
     """Fit the configured method on the configured dataset; returns the finished trainer."""
     check_inputs(cfg)
-    run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)
-    log.info("run dir: %s", run_dir)
     L.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.dataset.datamodule)
     module = build_module(cfg.model, cfg.method)
+    # Index the data now (Lightning's own prepare_data/setup calls reuse it): a missing or
+    # wrongly laid out dataset fails here, before the run folder is claimed.
+    datamodule.prepare_data()
+    datamodule.setup("fit")
+    run_dir = Path(cfg.paths.run_dir)
+    if not is_launched_rank():  # rank 0 claims the folder before it launches the others
+        run_dir = claim_run_dir(run_dir, cfg)
+    log.info("run dir: %s", run_dir)
     loggers = instantiate_group(cfg.get("logger"))
-    trainer = instantiate(cfg.trainer, logger=loggers or False,
-                          callbacks=instantiate_group(cfg.get("callbacks")))
+    trainer, own = make_trainer(cfg.trainer, logger=loggers or False,
+                                callbacks=instantiate_group(cfg.get("callbacks")))
+    module.skip_nonfinite = bool(own.get("skip_nonfinite", False))
+    if own.get("compile"):
+        for net in module.networks().values():
+            net.compile()  # in place: the state-dict keys stay the same
     trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     if cfg.get("test_after_fit"):
         trainer.test(module, datamodule=datamodule, ckpt_path="best")

@@ -14,6 +14,7 @@ from typing_extensions import override
 
 from md4all.data.augment import HeavyNoise, RandomErasing
 from md4all.data.mixing import ConditionMixer
+from md4all.data.sampling import ResumableLoader, ShardSampler
 from md4all.data.transforms import ColorJitter, SampleTransform
 
 log = logging.getLogger(__name__)
@@ -46,6 +47,8 @@ class DepthDataModule(L.LightningDataModule):
         erasing: keyword arguments of :class:`RandomErasing` for translated inputs.
         prepare: called once in :meth:`prepare_data` (e.g. generate the synthetic world).
         pin_memory: pin host memory when a GPU is used.
+        seed: base seed of the training order and of every sample's augmentation
+            (:mod:`md4all.data.sampling`: exact resume, rank-independent randomness).
     """
 
     def __init__(
@@ -65,6 +68,7 @@ class DepthDataModule(L.LightningDataModule):
         erasing: Mapping[str, Any] | None = None,
         prepare: Callable[[], Any] | None = None,
         pin_memory: bool = True,
+        seed: int = 0,
     ) -> None:
         super().__init__()
         if height % 32 or width % 32:
@@ -79,6 +83,7 @@ class DepthDataModule(L.LightningDataModule):
         self.erasing = RandomErasing(**erasing) if erasing else None
         self.prepare = prepare
         self.pin_memory = pin_memory
+        self.seed = seed
         self.datasets: dict[str, Dataset] = {}
 
     @override
@@ -113,28 +118,38 @@ class DepthDataModule(L.LightningDataModule):
             if self.factories.get(split) is not None:
                 self.dataset(split)
 
-    def _loader(self, dataset: Dataset, batch_size: int, shuffle: bool) -> DataLoader:
-        return DataLoader(
-            dataset,
-            batch_size=batch_size,
-            shuffle=shuffle,
-            drop_last=shuffle and len(dataset) > batch_size,
-            num_workers=self.num_workers,
-            pin_memory=self.pin_memory and torch.cuda.is_available(),
-            persistent_workers=self.num_workers > 0,
-        )
+    def _loader_options(self) -> dict[str, Any]:
+        return {
+            "num_workers": self.num_workers,
+            "pin_memory": self.pin_memory and torch.cuda.is_available(),
+            "persistent_workers": self.num_workers > 0,
+        }
+
+    def _eval_loader(self, dataset: Dataset) -> DataLoader:
+        """Dataset order; with several ranks each sample goes to exactly one rank."""
+        return DataLoader(dataset, batch_size=self.eval_batch_size,
+                          sampler=ShardSampler(len(dataset)),  # type: ignore[arg-type]
+                          **self._loader_options())
+
+    def _batches_done(self) -> int:
+        """Batches of the current epoch the training loop has processed (for checkpoints)."""
+        trainer = getattr(self, "trainer", None)
+        if trainer is None:
+            return 0
+        return trainer.fit_loop.epoch_loop.batch_progress.current.processed
 
     @override
     def train_dataloader(self) -> DataLoader:
         dataset = self.dataset("train")
         if self.repeat > 1:
             dataset = ConcatDataset([dataset] * self.repeat)
-        return self._loader(dataset, self.batch_size, shuffle=True)
+        return ResumableLoader(dataset, self.batch_size, self.seed, self._batches_done,
+                               **self._loader_options())
 
     @override
     def val_dataloader(self) -> DataLoader:
-        return self._loader(self.dataset("val"), self.eval_batch_size, shuffle=False)
+        return self._eval_loader(self.dataset("val"))
 
     @override
     def test_dataloader(self) -> DataLoader:
-        return self._loader(self.dataset("test"), self.eval_batch_size, shuffle=False)
+        return self._eval_loader(self.dataset("test"))

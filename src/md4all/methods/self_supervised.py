@@ -124,10 +124,42 @@ class DepthMethod(L.LightningModule):
             self.depth_net.normalizer = own
 
     # Lightning hooks shared by every method: they rely on ``training_losses`` and ``networks``.
+    #: Set from ``trainer.skip_nonfinite`` (md4all.train): skip a batch whose loss is NaN/Inf
+    #: instead of stopping the run.
+    skip_nonfinite: bool = False
+    skipped_nonfinite: int = 0
+
+    def _nonfinite(self, loss: Tensor, batch: Mapping[str, Any], batch_idx: int) -> bool:
+        """Whether to skip this batch; raises when the loss is not finite and skipping is off.
+
+        With several ranks the decision is shared, so that every rank skips the same step.
+        """
+        bad = (~torch.isfinite(loss.detach())).to(torch.float32)
+        if self.trainer.world_size > 1:
+            bad = self.trainer.strategy.reduce(bad, reduce_op="max")
+        if not bad.item():
+            return False
+        samples = batch.get(keys.SAMPLE_ID)
+        where = (f"step {self.global_step}, batch {batch_idx}, samples "
+                 f"{list(samples) if samples is not None else 'unknown'}")
+        if not self.skip_nonfinite:
+            raise FloatingPointError(
+                f"non-finite training loss ({loss.item()}) at {where}; "
+                "set trainer.skip_nonfinite=true to skip such batches"
+            )
+        self.skipped_nonfinite += 1
+        log.warning("skipping a batch with a non-finite loss at %s (%d skipped so far)",
+                    where, self.skipped_nonfinite)
+        return True
+
     @override
-    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor:
+    def training_step(self, batch: Mapping[str, Any], batch_idx: int) -> Tensor | None:
         losses = self.training_losses(batch)
         batch_size = batch[keys.IMAGE_INPUT].shape[0]
+        if self._nonfinite(losses["loss"], batch, batch_idx):
+            self.log("train/skipped_nonfinite", float(self.skipped_nonfinite),
+                     batch_size=batch_size)
+            return None  # Lightning skips backward and the optimiser step
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
                       batch_size=batch_size)

@@ -1,0 +1,4 @@
+# @package _global_
+# Sweep row A6: ablation A6.
+defaults:
+  - override /ablation: A6

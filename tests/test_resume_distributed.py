@@ -1,0 +1,176 @@
+"""Exact resume after SIGKILL, 2-process DDP (gloo) training and evaluation, NaN handling."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from md4all.config import conf_dir
+from md4all.data.sampling import EpochSampler, SeededSamples, sample_seed
+from md4all.train import train
+
+FAST = ["dataset=synthetic", "dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
+        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
+        "+trainer.enable_model_summary=false", "method.sample_images_per_condition=0"]
+# No validation, a last.ckpt after every step, bit-exact kernels.
+RESUMABLE = ["+trainer.limit_val_batches=0", "trainer.deterministic=true",
+             "trainer.benchmark=false", "callbacks.last_every_n_steps.every_n_train_steps=1",
+             "trainer.log_every_n_steps=1"]
+
+KILLER = '''
+import os, signal
+import lightning as L
+
+class KillAfter(L.Callback):
+    """SIGKILLs the process when step `steps` starts: last.ckpt of step steps-1... is on disk."""
+    def __init__(self, steps: int) -> None:
+        self.steps = steps
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if trainer.global_step == self.steps:
+            os.kill(os.getpid(), signal.SIGKILL)
+'''
+
+
+def _run(module: str, *args: str, cwd: Path, extra_path: Path | None = None,
+         ) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="offline")
+    if extra_path is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(extra_path), env.get("PYTHONPATH", "")])
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=900)
+
+
+def _state(ckpt: Path) -> dict[str, torch.Tensor]:
+    return torch.load(ckpt, map_location="cpu", weights_only=True)["state_dict"]
+
+
+class TestSampling:
+    def test_epoch_sampler_resumes_mid_epoch(self) -> None:
+        full = list(EpochSampler(10, seed=3, batch_size=2))
+        resumed = EpochSampler(10, seed=3, batch_size=2)
+        resumed.skip = 4
+        assert list(resumed) == full[4:]
+        assert list(resumed) == full  # the skip applies once
+        resumed.set_epoch(1)
+        assert [i for _, i in resumed] != [i for _, i in full]  # a new permutation
+
+    def test_ranks_share_an_epoch_without_overlap(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        import md4all.data.sampling as sampling
+
+        shares = []
+        for rank in (0, 1):
+            monkeypatch.setattr(sampling, "rank_and_world", lambda r=rank: (r, 2))
+            shares.append([i for _, i in EpochSampler(11, seed=0, batch_size=2)])
+        assert len(shares[0]) == len(shares[1]) == 4  # 5 per rank, trimmed to whole batches
+        assert not set(shares[0]) & set(shares[1])
+
+    def test_sample_randomness_depends_only_on_epoch_and_index(self) -> None:
+        class Noise(torch.utils.data.Dataset):
+            def __len__(self) -> int:
+                return 4
+
+            def __getitem__(self, i: int) -> torch.Tensor:
+                return torch.rand(3)
+
+        data = SeededSamples(Noise(), seed=7)
+        first = data[(0, 2)]
+        torch.rand(100)  # whatever the caller's generator did in between
+        before = torch.get_rng_state()
+        assert torch.equal(data[(0, 2)], first)
+        assert torch.equal(torch.get_rng_state(), before)  # the caller's state is untouched
+        assert not torch.equal(data[(1, 2)], first)
+        assert sample_seed(7, 0, 2) != sample_seed(7, 1, 2)
+
+
+def test_killed_run_resumes_bit_identically(tiny_world: Path, tmp_path: Path) -> None:
+    data = f"paths.data_dir={tiny_world.parents[1]}"
+    steps = 7  # the tiny world has 4 batches per epoch: the resume crosses an epoch boundary
+    full = _run("md4all.train", *FAST, *RESUMABLE, data, f"trainer.max_steps={steps}",
+                f"hydra.run.dir={tmp_path / 'full'}", cwd=tmp_path)
+    assert full.returncode == 0, full.stderr[-3000:]
+
+    (tmp_path / "killer.py").write_text(KILLER)
+    killed = _run("md4all.train", *FAST, *RESUMABLE, data, f"trainer.max_steps={steps}",
+                  "+callbacks.killer._target_=killer.KillAfter", "+callbacks.killer.steps=3",
+                  f"hydra.run.dir={tmp_path / 'killed'}", cwd=tmp_path, extra_path=tmp_path)
+    assert killed.returncode == -9, killed.stderr[-3000:]  # really SIGKILLed
+    last = tmp_path / "killed" / "checkpoints" / "last.ckpt"
+    assert torch.load(last, weights_only=True)["global_step"] == 3
+
+    resumed = _run("md4all.train", *FAST, *RESUMABLE, data, f"trainer.max_steps={steps}",
+                   f"ckpt_path={last}", f"hydra.run.dir={tmp_path / 'resumed'}", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    ours = _state(tmp_path / "resumed" / "checkpoints" / "last.ckpt")
+    reference = _state(tmp_path / "full" / "checkpoints" / "last.ckpt")
+    assert ours.keys() == reference.keys()
+    different = [k for k in ours if not torch.equal(ours[k], reference[k])]
+    assert not different, f"{len(different)} tensors differ, e.g. {different[:3]}"
+
+
+def test_ddp_two_processes_train_and_evaluate_like_one(tiny_world: Path, tmp_path: Path) -> None:
+    data = f"paths.data_dir={tiny_world.parents[1]}"
+    ddp = ["trainer=ddp", "trainer.devices=2", "trainer.accelerator=cpu"]
+    trained = _run("md4all.train", *FAST, *ddp, data, "trainer.max_steps=2",
+                   "trainer.val_check_interval=2", f"hydra.run.dir={tmp_path / 'train'}",
+                   cwd=tmp_path)
+    assert trained.returncode == 0, trained.stderr[-4000:]
+    ckpt = tmp_path / "train" / "checkpoints" / "last.ckpt"
+    assert torch.load(ckpt, weights_only=True)["global_step"] == 2
+    metrics = {}
+    for name, extra in (("one", []), ("two", ddp)):
+        out = _run("md4all.evaluate", *FAST, *extra, data, f"checkpoint={ckpt}", "split=val",
+                   f"hydra.run.dir={tmp_path / name}", cwd=tmp_path)
+        assert out.returncode == 0, out.stderr[-4000:]
+        metrics[name] = json.loads((tmp_path / name / "metrics.json").read_text())
+    assert metrics["one"].keys() == metrics["two"].keys()
+    for key, value in metrics["one"].items():
+        assert metrics["two"][key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def _cfg(tiny_world: Path, run_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose("train", overrides=[
+            *FAST, f"paths.data_dir={tiny_world.parents[1]}", f"paths.root_dir={run_dir.parent}",
+            f"paths.run_dir={run_dir}", "+trainer.limit_val_batches=0", *overrides,
+        ])
+
+
+class TestNonFiniteLoss:
+    @staticmethod
+    def poison(monkeypatch: pytest.MonkeyPatch, at_call: int) -> None:
+        from md4all.methods.self_supervised import SelfSupervised
+
+        original = SelfSupervised.training_losses
+        calls = {"n": 0}
+
+        def losses(self, batch):  # type: ignore[no-untyped-def]
+            out = original(self, batch)
+            calls["n"] += 1
+            if calls["n"] == at_call:
+                out["loss"] = out["loss"] * float("nan")
+            return out
+
+        monkeypatch.setattr(SelfSupervised, "training_losses", losses)
+
+    def test_stops_naming_step_and_samples(self, tiny_world: Path, tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+        self.poison(monkeypatch, at_call=2)
+        with pytest.raises(FloatingPointError, match=r"step 1, batch 1, samples \['"):
+            train(_cfg(tiny_world, tmp_path / "run", "trainer.max_steps=3"))
+
+    def test_skips_and_counts(self, tiny_world: Path, tmp_path: Path,
+                              monkeypatch: pytest.MonkeyPatch) -> None:
+        self.poison(monkeypatch, at_call=2)
+        trainer = train(_cfg(tiny_world, tmp_path / "run", "trainer.max_steps=3",
+                             "trainer.skip_nonfinite=true"))
+        assert trainer.global_step == 3  # the skipped batch made no optimiser step
+        assert trainer.lightning_module.skipped_nonfinite == 1
+        state = trainer.lightning_module.state_dict()
+        assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())
