@@ -13,7 +13,8 @@ def test_bench_table_on_a_tiny_input() -> None:
             line.startswith("| depth inference")]
     assert len(rows) == 2
     for row in rows:
-        gflop = float(row.split("|")[3])
+        assert float(row.split("|")[3]) > 0  # samples/s
+        gflop = float(row.split("|")[4])
         assert gflop > 0 and re.search(r"\d+ % \|$", row)
 
 
@@ -22,3 +23,13 @@ def test_flop_counter_counts_a_matmul() -> None:
 
     a, b = torch.ones(8, 16), torch.ones(16, 4)
     assert count_flops(lambda: a @ b) == 2 * 8 * 16 * 4
+
+
+def test_data_pipeline_rate(tiny_world) -> None:  # type: ignore[no-untyped-def]
+    from md4all.bench import data_pipeline_samples_per_second
+
+    rate, what = data_pipeline_samples_per_second(
+        ["dataset=synthetic", "dataset.world.preset=tiny",
+         f"paths.data_dir={tiny_world.parents[1]}", "dataset.datamodule.num_workers=0",
+         "dataset.datamodule.batch_size=2"], batches=3)
+    assert rate > 0 and "synthetic" in what and "batch 2" in what

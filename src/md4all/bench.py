@@ -3,8 +3,11 @@
 Prints, for the baseline (ResNet-18 depth + pose, Monodepth2 losses + velocity) in fp32:
 seconds per training step (forward + backward + optimiser), depth-net inference latency, the
 FLOPs of each (convolutions and matmuls, counted by ``torch.utils.flop_counter``) and the
-achieved fraction of a large-matmul GFLOP/s peak measured in the same run. Timings on shared
-machines are noisy: compare the fractions, measured side by side, not absolute seconds.
+achieved fraction of a large-matmul GFLOP/s peak measured in the same run, and samples/s.
+``--data-pipeline`` adds the samples/s of a dataset config's training DataLoader (reading,
+resizing, mixing, augmenting, collating with its workers), to compare with the step's: the
+model is never starved while the pipeline delivers more. Timings on shared machines are noisy:
+compare the fractions, measured side by side, not absolute seconds.
 """
 
 from __future__ import annotations
@@ -48,6 +51,34 @@ def count_flops(fn: Callable[[], object]) -> int:
     with counter:
         fn()
     return counter.get_total_flops()
+
+
+def data_pipeline_samples_per_second(overrides: list[str], batches: int = 20) -> tuple[float, str]:
+    """Samples/s of the training DataLoader of ``dataset=...`` (after one warm-up batch).
+
+    Returns the rate and a description (dataset, batch size, workers).
+    """
+    from hydra.utils import instantiate
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["paths.run_dir=.", *overrides])
+    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule.prepare_data()
+    loader = datamodule.train_dataloader()
+    iterator = iter(loader)
+    next(iterator)
+    count, start = 0, time.perf_counter()
+    for _ in range(batches):
+        try:
+            batch = next(iterator)
+        except StopIteration:
+            iterator = iter(loader)
+            batch = next(iterator)
+        count += batch[keys.IMAGE_INPUT].shape[0]
+    rate = count / (time.perf_counter() - start)
+    what = (f"{cfg.dataset.name}, {datamodule.height}x{datamodule.width}, batch "
+            f"{datamodule.batch_size}, {datamodule.num_workers} workers")
+    return rate, what
 
 
 def synthetic_batch(batch: int, height: int, width: int) -> dict:
@@ -109,16 +140,16 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
         seconds = median_seconds(fn, repeats)
         gflops = flops / seconds / 1e9
         peak = max(peak_before, matmul_peak_gflops())
-        rows.append(f"| {name} | {seconds * 1e3:.1f} ms | {flops / 1e9:.2f} | {gflops:.1f} | "
-                    f"{peak:.0f} | {100 * gflops / peak:.0f} % |")
+        rows.append(f"| {name} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
+                    f"{flops / 1e9:.2f} | {gflops:.1f} | {peak:.0f} | {100 * gflops / peak:.0f} % |")
         depth_net.eval()
     header = [
         f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads, "
         f"{'channels_last' if channels_last else 'NCHW'}; each fraction uses the best 2048² "
         f"matmul GFLOP/s measured before and right after that row",
         "",
-        "| what | time | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| what | time | samples/s | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     return "\n".join(header + rows)
 
@@ -131,10 +162,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--channels-last", action="store_true",
                         help="networks and inputs in channels_last memory format")
+    parser.add_argument("--data-pipeline", nargs="*", metavar="OVERRIDE", default=None,
+                        help="also time the training DataLoader of these overrides "
+                             "(default dataset=synthetic)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
     args = parser.parse_args(argv)
     print(run(args.height, args.width, args.batch, args.repeats, args.overrides,
               args.channels_last))
+    if args.data_pipeline is not None:
+        rate, what = data_pipeline_samples_per_second(args.data_pipeline or ["dataset=synthetic"])
+        print(f"\ndata pipeline ({what}): {rate:.1f} samples/s")
 
 
 if __name__ == "__main__":
