@@ -11,10 +11,11 @@ def test_bench_table_on_a_tiny_input() -> None:
     table = run(64, 128, 1, repeats=1, overrides=["model=small"])
     rows = [line for line in table.splitlines() if line.startswith("| training step") or
             line.startswith("| depth inference")]
-    assert len(rows) == 2
+    assert len(rows) == 4  # both rows for NCHW and channels_last
+    assert [row.split("|")[2].strip() for row in rows] == ["NCHW"] * 2 + ["channels_last"] * 2
     for row in rows:
-        assert float(row.split("|")[3]) > 0  # samples/s
-        gflop = float(row.split("|")[4])
+        assert float(row.split("|")[4]) > 0  # samples/s
+        gflop = float(row.split("|")[5])
         assert gflop > 0 and re.search(r"\d+ % \|$", row)
 
 

@@ -174,3 +174,40 @@ class TestNonFiniteLoss:
         assert trainer.lightning_module.skipped_nonfinite == 1
         state = trainer.lightning_module.state_dict()
         assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())
+
+
+def test_channels_last_gives_the_same_loss_and_gradients() -> None:
+    """trainer.channels_last only changes the memory layout of networks and batches."""
+    from md4all.bench import synthetic_batch
+    from md4all.methods.build import build_module
+    from md4all.methods.self_supervised import channels_last_batch
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["dataset=synthetic", "paths.run_dir=."])
+    torch.manual_seed(0)
+    module = build_module(cfg.model, cfg.method)
+    module.flip_probability = 0.0
+    batch = synthetic_batch(2, 64, 128)
+    results = []
+    for layout in ("NCHW", "channels_last"):
+        if layout == "channels_last":
+            module = module.to(memory_format=torch.channels_last)
+            batch = channels_last_batch(batch)
+            assert batch["image_input"].is_contiguous(memory_format=torch.channels_last)
+        module.zero_grad()
+        loss = module.training_losses(batch)["loss"]
+        loss.backward()
+        results.append((loss.item(), {n: p.grad.clone() for n, p in module.named_parameters()
+                                      if p.grad is not None}))
+    assert results[1][0] == pytest.approx(results[0][0], rel=1e-5)
+    for name, grad in results[0][1].items():
+        scale = grad.abs().max().item() + 1e-12
+        # fp32 sums in another order: a layout bug would be off by O(1), not 1 %
+        assert (results[1][1][name] - grad).abs().max().item() <= 1e-2 * scale, name
+
+
+def test_channels_last_training_runs(tiny_world: Path, tmp_path: Path) -> None:
+    trainer = train(_cfg(tiny_world, tmp_path / "cl", "trainer.max_steps=2",
+                         "trainer.channels_last=true"))
+    conv = trainer.lightning_module.depth_net.encoder.encoder.conv1.weight
+    assert trainer.global_step == 2 and conv.is_contiguous(memory_format=torch.channels_last)

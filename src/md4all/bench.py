@@ -24,6 +24,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from md4all.config import conf_dir
 from md4all.data import keys
 from md4all.methods.build import build_module
+from md4all.methods.self_supervised import channels_last_batch
 
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
@@ -100,31 +101,17 @@ def synthetic_batch(batch: int, height: int, width: int) -> dict:
     }
 
 
-def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
-        channels_last: bool = False) -> str:
-    """Measure everything; returns a Markdown table."""
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
-                                          "paths.run_dir=.", *overrides])
-    module = build_module(cfg.model, cfg.method)
-    if channels_last:
-        module = module.to(memory_format=torch.channels_last)
-    module.train()
+def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout: str) -> list[str]:
+    """Training-step and inference rows of one memory layout."""
     optimizer = module.configure_optimizers()
     optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
-    data = synthetic_batch(batch, height, width)
-    if channels_last:
-        data[keys.IMAGE] = {k: v.contiguous(memory_format=torch.channels_last)
-                            for k, v in data[keys.IMAGE].items()}
-        data[keys.IMAGE_POSE] = data[keys.IMAGE]
-        data[keys.IMAGE_INPUT] = data[keys.IMAGE][0]
 
     def train_step() -> None:
         optimizer.zero_grad(set_to_none=True)
         module.training_losses(data)["loss"].backward()
         optimizer.step()
 
-    depth_net = module.depth_net.eval()
+    depth_net = module.depth_net
     image, conditions = data[keys.IMAGE_INPUT], data[keys.CONDITION]
 
     @torch.inference_mode()
@@ -133,25 +120,63 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
 
     peak_before = matmul_peak_gflops()
     rows = []
-    for name, fn in (("training step", train_step), ("depth inference", infer)):
-        if name == "training step":
-            module.train()
+    for name, fn, training in (("training step", train_step, True),
+                               ("depth inference", infer, False)):
+        module.train(training)
         flops = count_flops(fn)
         seconds = median_seconds(fn, repeats)
         gflops = flops / seconds / 1e9
         peak = max(peak_before, matmul_peak_gflops())
-        rows.append(f"| {name} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
+        rows.append(f"| {name} | {layout} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
                     f"{flops / 1e9:.2f} | {gflops:.1f} | {peak:.0f} | {100 * gflops / peak:.0f} % |")
-        depth_net.eval()
+    return rows
+
+
+def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
+        layouts: tuple[str, ...] = ("NCHW", "channels_last")) -> str:
+    """Measure every row for each memory layout, side by side; returns a Markdown table.
+
+    ``channels_last`` is what ``trainer.channels_last=true`` trains with (the networks and the
+    image batches converted, :func:`md4all.methods.self_supervised.channels_last_batch`).
+    """
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
+                                          "paths.run_dir=.", *overrides])
+    rows = []
+    for layout in layouts:
+        if layout not in ("NCHW", "channels_last"):
+            raise ValueError(f"layout must be NCHW or channels_last, got {layout!r}")
+        torch.manual_seed(0)
+        module = build_module(cfg.model, cfg.method)
+        data = synthetic_batch(batch, height, width)
+        if layout == "channels_last":
+            module = module.to(memory_format=torch.channels_last)
+            data = channels_last_batch(data)
+        rows += _rows(module, data, batch, repeats, layout)
     header = [
-        f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads, "
-        f"{'channels_last' if channels_last else 'NCHW'}; each fraction uses the best 2048² "
-        f"matmul GFLOP/s measured before and right after that row",
+        f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads; "
+        "each fraction uses the best 2048² matmul GFLOP/s measured before and right after "
+        "that row",
         "",
-        "| what | time | samples/s | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| what | layout | time | samples/s | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     return "\n".join(header + rows)
+
+
+def exported_table(height: int, width: int, batch: int, repeats: int,
+                   overrides: list[str]) -> str:
+    """Latency of the exported depth net (ONNX Runtime, TorchScript) next to eager PyTorch."""
+    from md4all.export import export_latency, latency_table
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
+                                          "paths.run_dir=.", *overrides])
+    torch.manual_seed(0)
+    module = build_module(cfg.model, cfg.method)
+    result = export_latency(module.depth_net, height=height, width=width, batch=batch,
+                            repeats=max(repeats, 5))
+    return latency_table(result)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -160,15 +185,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--width", type=int, default=576)
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--channels-last", action="store_true",
-                        help="networks and inputs in channels_last memory format")
+    parser.add_argument("--layout", choices=("NCHW", "channels_last"), action="append",
+                        help="memory layout(s) to measure (default: both, side by side)")
     parser.add_argument("--data-pipeline", nargs="*", metavar="OVERRIDE", default=None,
                         help="also time the training DataLoader of these overrides "
                              "(default dataset=synthetic)")
+    parser.add_argument("--no-exported", action="store_true",
+                        help="skip the exported-model latency (needs the export extra)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
     args = parser.parse_args(argv)
-    print(run(args.height, args.width, args.batch, args.repeats, args.overrides,
-              args.channels_last))
+    layouts = tuple(args.layout) if args.layout else ("NCHW", "channels_last")
+    print(run(args.height, args.width, args.batch, args.repeats, args.overrides, layouts))
+    if not args.no_exported:
+        print("\n" + exported_table(args.height, args.width, args.batch, args.repeats,
+                                    args.overrides))
     if args.data_pipeline is not None:
         rate, what = data_pipeline_samples_per_second(args.data_pipeline or ["dataset=synthetic"])
         print(f"\ndata pipeline ({what}): {rate:.1f} samples/s")

@@ -32,7 +32,7 @@ def claim_run_dir(run_dir: Path, cfg: DictConfig) -> Path:
 
 
 #: ``trainer.*`` keys that are md4all's, not ``lightning.Trainer``'s (see conf/trainer/default.yaml).
-OWN_TRAINER_KEYS = ("skip_nonfinite", "compile")
+OWN_TRAINER_KEYS = ("skip_nonfinite", "compile", "channels_last")
 
 
 def make_trainer(trainer_cfg: DictConfig, **kwargs: Any) -> tuple[L.Trainer, dict[str, Any]]:

@@ -76,6 +76,7 @@ def train(cfg: DictConfig) -> L.Trainer:
     trainer, own = make_trainer(cfg.trainer, logger=loggers or False,
                                 callbacks=instantiate_group(cfg.get("callbacks")))
     module.skip_nonfinite = bool(own.get("skip_nonfinite", False))
+    module.channels_last = bool(own.get("channels_last", False))
     if own.get("compile"):
         for net in module.networks().values():
             net.compile()  # in place: the state-dict keys stay the same

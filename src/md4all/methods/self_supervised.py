@@ -30,6 +30,17 @@ OptimizerFactory = Callable[..., torch.optim.Optimizer]
 SchedulerFactory = Callable[..., torch.optim.lr_scheduler.LRScheduler]
 
 
+def channels_last_batch(batch: Any) -> Any:
+    """Every ``[B,C,H,W]`` float tensor of a (nested) batch in channels_last memory format."""
+    if isinstance(batch, Tensor):
+        if batch.dim() == 4 and batch.is_floating_point():
+            return batch.contiguous(memory_format=torch.channels_last)
+        return batch
+    if isinstance(batch, Mapping):
+        return type(batch)((k, channels_last_batch(v)) for k, v in batch.items())
+    return batch
+
+
 def flip_horizontally(x: Tensor) -> Tensor:
     """Mirror ``[B,C,H,W]`` left-right."""
     return torch.flip(x, dims=[-1])
@@ -128,6 +139,22 @@ class DepthMethod(L.LightningModule):
     #: instead of stopping the run.
     skip_nonfinite: bool = False
     skipped_nonfinite: int = 0
+    #: Set from ``trainer.channels_last`` (md4all.train): networks and image batches in
+    #: channels_last memory format (faster oneDNN convolutions on CPUs; same values).
+    channels_last: bool = False
+
+    @override
+    def on_fit_start(self) -> None:
+        if self.channels_last:
+            self.to(memory_format=torch.channels_last)
+
+    @override
+    def on_test_start(self) -> None:
+        self.on_fit_start()
+
+    @override
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        return channels_last_batch(batch) if self.channels_last else batch
 
     def _nonfinite(self, loss: Tensor, batch: Mapping[str, Any], batch_idx: int) -> bool:
         """Whether to skip this batch; raises when the loss is not finite and skipping is off.

@@ -1,0 +1,504 @@
+"""Depth for your own images and videos: ``python -m md4all.predict MODEL INPUT... --out DIR``.
+
+``MODEL`` is a training checkpoint (``.ckpt`` or run folder, also converted authors'
+checkpoints) or an exported model (``.onnx``, TorchScript ``.pt``; see ``md4all.export``).
+``INPUT`` is any mix of image files, folders (searched recursively for images and videos), glob
+patterns (``'frames/*.jpg'``, ``'**'`` recursive) and video files (read with OpenCV).
+
+Per frame, next to each other under ``--out``:
+
+- ``<name>_depth.npy``: depth in metres, float32 ``[H,W]``;
+- ``<name>_depth_mm.png``: 16-bit PNG, depth in millimetres (rounded; clipped to 65535, i.e.
+  depths beyond 65.535 m read 65535);
+- ``<name>_depth_color.png`` (or ``.jpg``): the colourised depth, with ``--side-by-side`` to the
+  right of the input.
+
+An image ``a/b.jpg`` found in the folder ``a`` is written as ``<out>/b_*``, sub-folders keep
+their relative path; a video ``clip.mp4`` gives ``<out>/clip/<frame index:06d>_*``. Images are
+resized to the network input (``--height/--width``; default: the model's training size, else
+320x576), optionally after ``--crop``; outputs have the network size unless
+``--full-resolution``. A time-dependent ("daytime") model needs ``--condition day|night``.
+Existing outputs are never replaced without ``--overwrite`` (frames whose outputs all exist are
+skipped, so an interrupted run resumes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import io
+import logging
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from tqdm import tqdm
+
+from md4all.data.io import ImageReadError, read_image, write_bytes_atomic
+from md4all.data.transforms import resize_image
+from md4all.export import (
+    CONDITIONS,
+    DEFAULT_SIZE,
+    TORCHSCRIPT_SUFFIXES,
+    DeployedDepthNet,
+    ExportError,
+    check_input_size,
+    checkpoint_input_size,
+    load_depth_net,
+    load_exported,
+)
+from md4all.viz.colormap import COLORMAPS, colorize_depth, colorize_disparity
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
+OUTPUT_SUFFIXES = ("_depth.npy", "_depth_mm.png", "_depth_color")
+MM_MAX = 65535  # uint16 PNG range in millimetres
+
+
+class PredictError(ValueError):
+    """Bad inputs or options (the message names the file or option)."""
+
+
+# --------------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class Source:
+    """One input: an image file or a video; ``stem`` is its output name under ``--out``."""
+
+    path: Path
+    stem: Path
+    is_video: bool
+
+
+def _kind(path: Path) -> str | None:
+    suffix = path.suffix.lower()
+    return "image" if suffix in IMAGE_SUFFIXES else "video" if suffix in VIDEO_SUFFIXES else None
+
+
+def _inside(path: Path, folder: Path | None) -> bool:
+    if folder is None:
+        return False
+    try:
+        path.resolve().relative_to(folder.resolve())
+        return True
+    except ValueError:
+        return False
+
+
+def find_sources(inputs: Sequence[str | Path], out_dir: Path | None = None) -> list[Source]:
+    """Expand files, folders and glob patterns into image and video sources.
+
+    Folders are searched recursively (files under ``out_dir`` are left out, so outputs never
+    become inputs). Every source gets a distinct output stem.
+
+    Raises:
+        PredictError: an input that matches nothing, an unsupported file type, or two inputs
+            that would write the same outputs.
+    """
+    sources: list[Source] = []
+    for raw in inputs:
+        text = str(raw)
+        path = Path(text).expanduser()
+        if path.is_dir():
+            found = sorted(p for p in path.rglob("*") if p.is_file() and _kind(p)
+                           and not _inside(p, out_dir) and not p.name.startswith("."))
+            if not found:
+                raise PredictError(f"{path}: no images ({', '.join(IMAGE_SUFFIXES)}) or videos "
+                                   f"({', '.join(VIDEO_SUFFIXES)}) in this folder")
+            sources += [Source(p, p.relative_to(path).with_suffix(""), _kind(p) == "video")
+                        for p in found]
+        elif path.is_file():
+            if _kind(path) is None:
+                raise PredictError(f"{path}: not an image ({', '.join(IMAGE_SUFFIXES)}) or "
+                                   f"video ({', '.join(VIDEO_SUFFIXES)})")
+            sources.append(Source(path, Path(path.stem), _kind(path) == "video"))
+        elif glob.has_magic(text):
+            found = sorted(Path(p) for p in glob.glob(str(path), recursive=True))
+            found = [p for p in found if p.is_file() and _kind(p) and not _inside(p, out_dir)]
+            if not found:
+                raise PredictError(f"{text}: the pattern matches no image or video file")
+            sources += [Source(p, Path(p.stem), _kind(p) == "video") for p in found]
+        else:
+            raise PredictError(f"{text}: no such file or folder")
+    seen: dict[tuple[Path, bool], Path] = {}  # a video writes <stem>/..., an image <stem>_*
+    for source in sources:
+        key = (source.stem, source.is_video)
+        if key in seen and seen[key] != source.path:
+            raise PredictError(f"{seen[key]} and {source.path} would write the same outputs "
+                               f"({source.stem}): predict them into separate --out folders or "
+                               "pass their parent folder")
+        seen[key] = source.path
+    return list({s.path: s for s in sources}.values())  # the same file given twice: once
+
+
+@dataclass
+class Frame:
+    """One frame: its output stem (relative to ``--out``) and RGB ``[H,W,3]`` uint8, or None
+    when it is not wanted (its outputs exist; it is then not decoded)."""
+
+    stem: Path
+    rgb: np.ndarray | None
+
+
+def video_frame_count(path: Path) -> int | None:
+    """OpenCV's frame count of a video (None when unknown)."""
+    capture = cv2.VideoCapture(str(path))
+    try:
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if capture.isOpened() else 0
+    finally:
+        capture.release()
+    return count if count > 0 else None
+
+
+def iter_frames(sources: Sequence[Source], every: int = 1, max_frames: int | None = None,
+                wanted: Callable[[Path], bool] | None = None) -> Iterator[Frame]:
+    """The frames of every source in order: one per image, ``index % every == 0`` of videos
+    (at most ``max_frames`` per video). Frames whose stem ``wanted`` rejects come without
+    pixels."""
+    for source in sources:
+        if not source.is_video:
+            keep = wanted is None or wanted(source.stem)
+            yield Frame(source.stem, read_image(source.path) if keep else None)
+            continue
+        capture = cv2.VideoCapture(str(source.path))
+        if not capture.isOpened():
+            raise PredictError(f"{source.path}: OpenCV cannot open this video")
+        try:
+            index = taken = 0
+            while max_frames is None or taken < max_frames:
+                if not capture.grab():
+                    break
+                if index % every == 0:
+                    stem = source.stem / f"{index:06d}"
+                    rgb = None
+                    if wanted is None or wanted(stem):
+                        ok, bgr = capture.retrieve()
+                        if not ok:
+                            raise PredictError(f"{source.path}: frame {index} cannot be decoded")
+                        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+                    yield Frame(stem, rgb)
+                    taken += 1
+                index += 1
+        finally:
+            capture.release()
+        if index == 0:
+            raise PredictError(f"{source.path}: no frame could be decoded")
+
+
+def count_frames(sources: Sequence[Source], every: int, max_frames: int | None) -> int | None:
+    """Total frames :func:`iter_frames` yields, or None if a video's length is unknown."""
+    total = 0
+    for source in sources:
+        if not source.is_video:
+            total += 1
+            continue
+        count = video_frame_count(source.path)
+        if count is None:
+            return None
+        taken = (count + every - 1) // every
+        total += taken if max_frames is None else min(taken, max_frames)
+    return total
+
+
+# --------------------------------------------------------------------------- model
+@dataclass
+class Predictor:
+    """A depth model: ``run(images [B,3,H,W] float32 in [0,1]) -> depth (m) [B,1,H,W]``."""
+
+    run: Callable[[Tensor], Tensor]
+    input_size: tuple[int, int]
+    min_depth: float
+    max_depth: float
+    device: torch.device
+    description: str
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> CUDA when available, else CPU; otherwise the named device (checked)."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    resolved = torch.device(device)
+    if resolved.type == "cuda" and not torch.cuda.is_available():
+        raise PredictError(f"--device {device}: CUDA is not available here (use --device cpu)")
+    return resolved
+
+
+def load_predictor(model: str | Path, device: str = "auto", condition: str | None = None,
+                   input_size: Sequence[int] | None = None,
+                   threads: int | None = None) -> Predictor:
+    """A :class:`Predictor` from a checkpoint/run folder or an exported ``.onnx``/``.pt`` file.
+
+    Args:
+        condition: ``day``/``night`` for a daytime-normalised model (checkpoints choose the
+            statistics with it; an exported model must have been exported for it).
+        input_size: ``(H, W)``; default the model's (exported: fixed; checkpoint: its training
+            size, else 320x576).
+    """
+    path = Path(model)
+    torch_device = resolve_device(device)
+    suffix = path.suffix.lower()
+    if path.is_file() and (suffix == ".onnx" or suffix in TORCHSCRIPT_SUFFIXES):
+        runner = load_exported(path, str(torch_device), threads)
+        info = runner.info
+        if condition is not None and info.condition is None:
+            log.warning("--condition %s ignored: %s normalises with mode %r", condition, path,
+                        info.normalization)
+        elif condition is not None and condition != info.condition:
+            raise PredictError(f"{path} was exported for {info.condition}: export it again "
+                               f"with --condition {condition}")
+        size = tuple(info.input_size)
+        if input_size is not None and tuple(check_input_size(input_size)) != size:
+            if suffix == ".onnx":
+                raise PredictError(f"{path} takes {size[0]}x{size[1]} (HxW) inputs: export it "
+                                   "again with --height/--width")
+            size = check_input_size(input_size)
+        what = f"{path.name} ({info.format}, {info.normalization}"
+        what += f" for {info.condition})" if info.condition else ")"
+        return Predictor(runner, size, info.min_depth, info.max_depth, torch_device, what)
+    if suffix in (".onnx", *TORCHSCRIPT_SUFFIXES) and not path.exists():
+        raise FileNotFoundError(f"exported model not found: {path}")
+    depth_net = load_depth_net(path)
+    deployed = DeployedDepthNet(depth_net, condition).to(torch_device)
+    if condition is not None and deployed.condition is None:
+        log.warning("--condition %s ignored: the depth net normalises with mode %r", condition,
+                    deployed.normalization)
+    if input_size is not None:
+        size = check_input_size(input_size)
+    else:
+        size = checkpoint_input_size(path) or DEFAULT_SIZE
+    what = f"{path} ({deployed.normalization}"
+    what += f" for {deployed.condition})" if deployed.condition else ")"
+
+    @torch.inference_mode()
+    def run(images: Tensor) -> Tensor:
+        return deployed(images.to(torch_device))
+
+    return Predictor(run, size, deployed.min_depth, deployed.max_depth, torch_device, what)
+
+
+# --------------------------------------------------------------------------- outputs
+def crop_image(rgb: np.ndarray, crop: Sequence[int] | None) -> np.ndarray:
+    """``rgb[top:top+height, left:left+width]``; a box beyond the image is an error."""
+    if crop is None:
+        return rgb
+    top, left, height, width = (int(v) for v in crop)
+    if top < 0 or left < 0 or height < 1 or width < 1 or top + height > rgb.shape[0] or \
+            left + width > rgb.shape[1]:
+        raise PredictError(f"--crop {top} {left} {height} {width} does not fit a "
+                           f"{rgb.shape[0]}x{rgb.shape[1]} (HxW) frame")
+    return rgb[top:top + height, left:left + width]
+
+
+def depth_to_millimetres(depth: np.ndarray) -> np.ndarray:
+    """Depth (m) -> uint16 millimetres, rounded and clipped to [0, 65535]."""
+    return np.clip(np.rint(depth.astype(np.float64) * 1000.0), 0, MM_MAX).astype(np.uint16)
+
+
+def _encode(suffix: str, image: np.ndarray, params: Sequence[int] = ()) -> bytes:
+    ok, buffer = cv2.imencode(suffix, image, list(params))
+    if not ok:
+        raise PredictError(f"OpenCV cannot encode a {suffix} image")
+    return buffer.tobytes()
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    """How outputs look: colour ``scale`` "frame" (95th percentile of each frame's inverse
+    depth, the authors' style) or "fixed" (inverse depth over ``[1 m, max_depth]``, stable in
+    videos)."""
+
+    side_by_side: bool = False
+    color_format: str = "png"
+    cmap: str = "magma"
+    color_scale: str = "frame"
+    full_resolution: bool = False
+    overwrite: bool = False
+
+
+def output_paths(out_dir: Path, stem: Path, color_format: str) -> dict[str, Path]:
+    """``{"npy", "png", "color"}`` output files of a frame."""
+    base = out_dir / stem
+    return {"npy": base.parent / f"{base.name}_depth.npy",
+            "png": base.parent / f"{base.name}_depth_mm.png",
+            "color": base.parent / f"{base.name}_depth_color.{color_format}"}
+
+
+def frame_outputs(depth: np.ndarray, rgb: np.ndarray, options: OutputOptions,
+                  max_depth: float) -> dict[str, bytes]:
+    """Encoded outputs of one frame: ``depth [H,W]`` metres, ``rgb [H,W,3]`` the shown input."""
+    buffer = io.BytesIO()
+    np.save(buffer, depth.astype(np.float32), allow_pickle=False)
+    if options.color_scale == "fixed":
+        color = colorize_depth(depth, max_depth=max_depth, cmap=options.cmap)
+    else:
+        color = colorize_disparity(1.0 / np.maximum(depth, 1e-6), cmap=options.cmap)
+    if options.side_by_side:
+        color = np.concatenate([rgb, color], axis=1)
+    params = [cv2.IMWRITE_JPEG_QUALITY, 95] if options.color_format == "jpg" else []
+    return {"npy": buffer.getvalue(),
+            "png": _encode(".png", depth_to_millimetres(depth)),
+            "color": _encode(f".{options.color_format}", cv2.cvtColor(color, cv2.COLOR_RGB2BGR),
+                             params)}
+
+
+def save_frame(depth: np.ndarray, rgb: np.ndarray, paths: dict[str, Path],
+               options: OutputOptions, max_depth: float) -> None:
+    """Encode and write the outputs of one frame; existing files are kept unless
+    ``options.overwrite``."""
+    encoded = frame_outputs(depth, rgb, options, max_depth)
+    for key, path in paths.items():
+        if options.overwrite or not path.exists():
+            write_bytes_atomic(path, encoded[key], overwrite=options.overwrite)
+
+
+# --------------------------------------------------------------------------- driver
+@dataclass
+class PredictSummary:
+    frames: int = 0
+    written: int = 0
+    skipped: int = 0
+
+
+def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path, *,
+            batch_size: int = 8, device: str = "auto", condition: str | None = None,
+            input_size: Sequence[int] | None = None, crop: Sequence[int] | None = None,
+            every: int = 1, max_frames: int | None = None, threads: int | None = None,
+            options: OutputOptions | None = None, progress: bool = True) -> PredictSummary:
+    """Predict depth for every frame of ``inputs`` into ``out_dir`` (see the module docstring).
+
+    Returns:
+        Counts of frames seen, frames written and frames skipped (outputs existed).
+    """
+    options = options or OutputOptions()
+    if batch_size < 1 or every < 1 or (max_frames is not None and max_frames < 1):
+        raise PredictError("--batch-size, --every and --max-frames must be >= 1")
+    if options.color_format not in ("png", "jpg"):
+        raise PredictError(f"color format must be png or jpg, got {options.color_format!r}")
+    if options.cmap not in COLORMAPS:
+        raise PredictError(f"--cmap must be one of {sorted(COLORMAPS)}, got {options.cmap!r}")
+    if options.color_scale not in ("frame", "fixed"):
+        raise PredictError(f"--color-scale must be frame or fixed, got {options.color_scale!r}")
+    if threads is not None:
+        torch.set_num_threads(threads)
+    out_dir = Path(out_dir)
+    sources = find_sources(inputs, out_dir)
+    predictor = load_predictor(model, device, condition, input_size, threads)
+    height, width = predictor.input_size
+    log.info("model: %s; input %dx%d (HxW); %d sources -> %s", predictor.description, height,
+             width, len(sources), out_dir)
+    summary = PredictSummary()
+    pending: list[Future] = []
+    bar = tqdm(total=count_frames(sources, every, max_frames), unit="frame",
+               disable=not progress, desc="md4all.predict")
+
+    def flush(batch: list[tuple[np.ndarray, dict[str, Path]]], pool: ThreadPoolExecutor) -> None:
+        if not batch:
+            return
+        shown = [crop_image(rgb, crop) for rgb, _ in batch]
+        network = np.stack([resize_image(rgb, height, width) for rgb in shown])
+        images = torch.from_numpy(network).permute(0, 3, 1, 2).float().div_(255.0)
+        depth = predictor.run(images).float()
+        for index, (_, paths) in enumerate(batch):
+            one = depth[index:index + 1]
+            rgb = network[index]
+            if options.full_resolution:
+                one = F.interpolate(one, size=shown[index].shape[:2], mode="bilinear",
+                                    align_corners=True)
+                rgb = shown[index]
+            pending.append(pool.submit(save_frame, one[0, 0].cpu().numpy(), rgb, paths, options,
+                                       predictor.max_depth))
+        summary.written += len(batch)
+        bar.update(len(batch))
+        batch.clear()
+        while len(pending) > 4 * batch_size:  # bound the encoded outputs held in memory
+            pending.pop(0).result()
+
+    def wanted(stem: Path) -> bool:
+        paths = output_paths(out_dir, stem, options.color_format).values()
+        return options.overwrite or not all(p.exists() for p in paths)
+
+    batch: list[tuple[np.ndarray, dict[str, Path]]] = []
+    try:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            for frame in iter_frames(sources, every, max_frames, wanted):
+                summary.frames += 1
+                if frame.rgb is None:
+                    summary.skipped += 1
+                    bar.update(1)
+                    continue
+                batch.append((frame.rgb, output_paths(out_dir, frame.stem, options.color_format)))
+                if len(batch) == batch_size:
+                    flush(batch, pool)
+            flush(batch, pool)
+            for future in pending:
+                future.result()
+    finally:
+        bar.close()
+    if summary.skipped:
+        log.warning("%d of %d frames skipped: their outputs exist in %s (pass --overwrite to "
+                    "replace them)", summary.skipped, summary.frames, out_dir)
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m md4all.predict",
+        description="Predict metric depth for images, folders, glob patterns and videos.")
+    parser.add_argument("model", help="checkpoint (.ckpt), run folder, or exported .onnx / .pt")
+    parser.add_argument("inputs", nargs="+", help="image files, folders, glob patterns, videos")
+    parser.add_argument("--out", required=True, type=Path, help="output folder")
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--device", default="auto", help="auto (CUDA if available), cpu, cuda:N")
+    parser.add_argument("--condition", choices=CONDITIONS, default=None,
+                        help="day/night statistics of a time-dependent (daytime) normalisation")
+    parser.add_argument("--height", type=int, default=None, help="network input height")
+    parser.add_argument("--width", type=int, default=None, help="network input width")
+    parser.add_argument("--crop", type=int, nargs=4, metavar=("TOP", "LEFT", "HEIGHT", "WIDTH"),
+                        default=None, help="crop each frame before resizing (RobotCar: 0 0 768 "
+                                           "1280)")
+    parser.add_argument("--full-resolution", action="store_true",
+                        help="upsample outputs to the (cropped) frame size")
+    parser.add_argument("--side-by-side", action="store_true",
+                        help="colour image = input | colourised depth")
+    parser.add_argument("--color-format", choices=("png", "jpg"), default="png")
+    parser.add_argument("--cmap", choices=sorted(COLORMAPS), default="magma")
+    parser.add_argument("--color-scale", choices=("frame", "fixed"), default="frame",
+                        help="frame: per-frame 95th percentile; fixed: 1 m .. max depth")
+    parser.add_argument("--every", type=int, default=1, help="video: every N-th frame")
+    parser.add_argument("--max-frames", type=int, default=None, help="video: at most N frames")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="CPU threads (PyTorch and onnxruntime; default: all cores)")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if (args.height is None) != (args.width is None):
+        parser.error("give both --height and --width, or neither")
+    options = OutputOptions(args.side_by_side, args.color_format, args.cmap, args.color_scale,
+                            args.full_resolution, args.overwrite)
+    try:
+        summary = predict(
+            args.model, args.inputs, args.out, batch_size=args.batch_size, device=args.device,
+            condition=args.condition,
+            input_size=None if args.height is None else (args.height, args.width),
+            crop=args.crop, every=args.every, max_frames=args.max_frames, threads=args.threads,
+            options=options, progress=not args.no_progress)
+    except (PredictError, ExportError, ImageReadError, FileNotFoundError, FileExistsError,
+            ValueError) as error:
+        print(f"md4all.predict: error: {error}", file=sys.stderr)
+        return 2
+    print(f"{summary.written} frames written to {args.out}"
+          + (f", {summary.skipped} skipped (outputs exist)" if summary.skipped else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,223 @@
+"""md4all.predict on generated images, folders, patterns and a generated video."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from md4all.config import conf_dir
+from md4all.convert import write_checkpoint
+from md4all.export import ExportError, export
+from md4all.methods.build import build_module
+from md4all.predict import (
+    OutputOptions,
+    PredictError,
+    depth_to_millimetres,
+    find_sources,
+    load_predictor,
+    main,
+    predict,
+)
+
+SIZE = (64, 128)  # the checkpoints' training size (H, W)
+
+
+def _checkpoint(path: Path, mode: str = "dataset", run_config: bool = False) -> Path:
+    """A small random md4all checkpoint; its 64x128 input size is recorded in the checkpoint,
+    or (``run_config``) only in its run folder's ``config.yaml`` as ``md4all.train`` writes it."""
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=["dataset=synthetic", f"model.normalizer.mode={mode}",
+                                          "paths.root_dir=.", "paths.run_dir=."])
+    torch.manual_seed(0)
+    module = build_module(cfg.model, cfg.method)
+    if run_config:
+        (path.parent.parent / "config.yaml").write_text("dataset:\n  height: 64\n  width: 128\n")
+        return write_checkpoint(module, path)
+    return write_checkpoint(module, path, extra={"input_size": list(SIZE)})
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("run") / "checkpoints"
+    folder.mkdir()
+    return _checkpoint(folder / "last.ckpt", run_config=True)
+
+
+def _images(folder: Path, count: int, shape: tuple[int, int] = (72, 100), suffix: str = ".png"
+            ) -> list[Path]:
+    rng = np.random.default_rng(0)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for index in range(count):
+        path = folder / f"img{index}{suffix}"
+        cv2.imwrite(str(path), rng.integers(0, 256, (*shape, 3), dtype=np.uint8))
+        paths.append(path)
+    return paths
+
+
+def _video(path: Path, frames: int, shape: tuple[int, int] = (96, 160)) -> Path:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, shape[::-1])
+    assert writer.isOpened()
+    rng = np.random.default_rng(1)
+    for _ in range(frames):
+        writer.write(rng.integers(0, 256, (*shape, 3), dtype=np.uint8))
+    writer.release()
+    return path
+
+
+def _check_outputs(base: Path, shape: tuple[int, int], color_width: int | None = None) -> None:
+    """The three outputs of one frame exist, with the right dtypes, ranges and agreement."""
+    depth = np.load(base.parent / f"{base.name}_depth.npy")
+    assert depth.dtype == np.float32 and depth.shape == shape
+    assert np.all(depth >= 0.1 - 1e-5) and np.all(depth <= 80.0 + 1e-3)
+    mm = cv2.imread(str(base.parent / f"{base.name}_depth_mm.png"), cv2.IMREAD_UNCHANGED)
+    assert mm.dtype == np.uint16 and mm.shape == shape
+    near = depth < 65.0
+    assert np.all(np.abs(mm[near] / 1000.0 - depth[near]) <= 0.0005 + 1e-6)
+    assert np.all(mm[depth > 65.5] == 65535)
+    color = cv2.imread(str(base.parent / f"{base.name}_depth_color.png"), cv2.IMREAD_UNCHANGED)
+    assert color.dtype == np.uint8 and color.shape == (shape[0], color_width or shape[1], 3)
+
+
+def test_millimetre_png_rounds_and_clips() -> None:
+    depth = np.array([[0.0, 0.0014, 0.0016, 12.3456], [65.535, 65.5356, 80.0, -1.0]])
+    assert depth_to_millimetres(depth).tolist() == [[0, 1, 2, 12346], [65535, 65535, 65535, 0]]
+    assert depth_to_millimetres(depth).dtype == np.uint16
+
+
+def test_folder_of_images(tmp_path: Path, checkpoint: Path) -> None:
+    inputs = tmp_path / "inputs"
+    _images(inputs, 3)
+    _images(inputs / "sub", 1, shape=(80, 60), suffix=".jpg")
+    (inputs / "notes.txt").write_text("not an image")
+    out = tmp_path / "out"
+    summary = predict(checkpoint.parent.parent, [inputs], out, batch_size=2, device="cpu",
+                      progress=False)
+    assert (summary.frames, summary.written, summary.skipped) == (4, 4, 0)
+    for name in ("img0", "img1", "img2", "sub/img0"):
+        _check_outputs(out / name, SIZE)  # the run folder's config.yaml gave 64x128
+    assert len(list(out.rglob("*"))) == 4 * 3 + 1  # 3 files per frame and out/sub/
+    # Never overwritten: a second run skips every frame and leaves the files alone.
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("*_depth.npy")}
+    summary = predict(checkpoint, [inputs], out, device="cpu", progress=False)
+    assert (summary.written, summary.skipped) == (0, 4)
+    assert before == {p: p.stat().st_mtime_ns for p in out.rglob("*_depth.npy")}
+    # A missing output is filled in; --overwrite rewrites everything.
+    (out / "img1_depth_mm.png").unlink()
+    assert predict(checkpoint, [inputs], out, device="cpu", progress=False).written == 1
+    assert (out / "img1_depth_mm.png").is_file()
+    summary = predict(checkpoint, [inputs], out, device="cpu", progress=False,
+                      options=OutputOptions(overwrite=True))
+    assert summary.written == 4
+
+
+def test_glob_full_resolution_and_side_by_side(tmp_path: Path, checkpoint: Path) -> None:
+    _images(tmp_path / "in", 2)
+    _images(tmp_path / "in", 1, suffix=".jpg")  # img0.jpg: not matched by the pattern
+    out = tmp_path / "out"
+    options = OutputOptions(full_resolution=True, side_by_side=True)
+    summary = predict(checkpoint, [str(tmp_path / "in" / "*.png")], out, device="cpu",
+                      options=options, progress=False)
+    assert summary.written == 2
+    for name in ("img0", "img1"):
+        _check_outputs(out / name, (72, 100), color_width=200)
+    color = cv2.imread(str(out / "img0_depth_color.png"))[..., ::-1]
+    source = cv2.imread(str(tmp_path / "in" / "img0.png"))[..., ::-1]
+    assert np.array_equal(color[:, :100], source)  # the input sits left of the depth
+
+
+def test_inputs_are_checked(tmp_path: Path, checkpoint: Path) -> None:
+    a, b = _images(tmp_path / "a", 1), _images(tmp_path / "b", 1)
+    with pytest.raises(PredictError, match="would write the same outputs"):
+        find_sources([a[0], b[0]])
+    with pytest.raises(PredictError, match="no such file or folder"):
+        find_sources([tmp_path / "missing.png"])
+    with pytest.raises(PredictError, match="matches no image"):
+        find_sources([str(tmp_path / "*.tif")])
+    (tmp_path / "x.txt").write_text("x")
+    with pytest.raises(PredictError, match="not an image"):
+        find_sources([tmp_path / "x.txt"])
+    # outputs written into the input folder are never read back as inputs
+    predict(checkpoint, [tmp_path / "a"], tmp_path / "a" / "depth", device="cpu", progress=False)
+    assert [s.path for s in find_sources([tmp_path / "a"], tmp_path / "a" / "depth")] == a
+
+
+def test_daytime_model_needs_a_condition(tmp_path: Path) -> None:
+    ckpt = _checkpoint(tmp_path / "day.ckpt", mode="daytime")
+    with pytest.raises(ExportError, match="--condition"):
+        load_predictor(ckpt, device="cpu")
+    image = torch.rand(1, 3, *SIZE, generator=torch.Generator().manual_seed(0))
+    day = load_predictor(ckpt, device="cpu", condition="day").run(image)
+    night = load_predictor(ckpt, device="cpu", condition="night").run(image)
+    assert not torch.allclose(day, night)
+
+
+@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
+def test_exported_model_predicts_like_the_checkpoint(tmp_path: Path, checkpoint: Path,
+                                                     fmt: str) -> None:
+    if fmt == "onnx":
+        pytest.importorskip("onnxruntime")
+    exported = export(checkpoint, fmt, tmp_path / ("m.onnx" if fmt == "onnx" else "m.pt")).path
+    _images(tmp_path / "in", 3)
+    predict(checkpoint, [tmp_path / "in"], tmp_path / "ckpt", device="cpu", progress=False)
+    predict(exported, [tmp_path / "in"], tmp_path / "exp", batch_size=2, device="cpu",
+            progress=False)
+    for name in ("img0", "img1", "img2"):
+        np.testing.assert_allclose(np.load(tmp_path / "exp" / f"{name}_depth.npy"),
+                                   np.load(tmp_path / "ckpt" / f"{name}_depth.npy"),
+                                   rtol=1e-5, atol=1e-3)
+    if fmt == "onnx":  # the ONNX graph has a fixed H, W (TorchScript runs other sizes)
+        with pytest.raises(PredictError, match="takes 64x128"):
+            load_predictor(exported, device="cpu", input_size=(128, 128))
+
+
+def test_video_through_the_entry_point(tmp_path: Path, checkpoint: Path,
+                                       capsys: pytest.CaptureFixture) -> None:
+    video = _video(tmp_path / "clip.avi", frames=5)
+    out = tmp_path / "out"
+    assert main([str(checkpoint), str(video), "--out", str(out), "--every", "2",
+                 "--side-by-side", "--batch-size", "2", "--device", "cpu"]) == 0
+    captured = capsys.readouterr()
+    assert "3 frames written" in captured.out
+    assert "3/3" in captured.err  # the tqdm progress bar
+    assert sorted(p.name for p in (out / "clip").iterdir()) == sorted(
+        f"{i:06d}{s}" for i in (0, 2, 4)
+        for s in ("_depth.npy", "_depth_mm.png", "_depth_color.png"))
+    for index in (0, 2, 4):
+        _check_outputs(out / "clip" / f"{index:06d}", SIZE, color_width=2 * SIZE[1])
+    again = predict(checkpoint, [video], out, every=2, device="cpu", progress=False,
+                    options=OutputOptions(side_by_side=True))
+    assert (again.frames, again.written, again.skipped) == (3, 0, 3)
+    assert main([str(checkpoint), str(tmp_path / "none.avi"), "--out", str(out)]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_module_entry_point_runs(tmp_path: Path, checkpoint: Path) -> None:
+    """``python -m md4all.predict`` reaches :func:`main` (one subprocess, one image)."""
+    _images(tmp_path / "in", 1)
+    done = subprocess.run([sys.executable, "-m", "md4all.predict", str(checkpoint),
+                           str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--no-progress"],
+                          env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    assert "1 frames written" in done.stdout
+
+
+@pytest.mark.gpu
+def test_cuda_prediction_matches_the_cpu(tmp_path: Path, checkpoint: Path) -> None:
+    _images(tmp_path / "in", 2)
+    predict(checkpoint, [tmp_path / "in"], tmp_path / "cpu", device="cpu", progress=False)
+    predict(checkpoint, [tmp_path / "in"], tmp_path / "gpu", device="cuda", progress=False)
+    for name in ("img0", "img1"):
+        np.testing.assert_allclose(np.load(tmp_path / "gpu" / f"{name}_depth.npy"),
+                                   np.load(tmp_path / "cpu" / f"{name}_depth.npy"),
+                                   rtol=1e-2, atol=1e-2)  # TF32 convolutions
