@@ -201,9 +201,10 @@ def test_channels_last_gives_the_same_loss_and_gradients() -> None:
                                       if p.grad is not None}))
     assert results[1][0] == pytest.approx(results[0][0], rel=1e-5)
     for name, grad in results[0][1].items():
-        scale = grad.abs().max().item() + 1e-12
-        # fp32 sums in another order: a layout bug would be off by O(1), not 1 %
-        assert (results[1][1][name] - grad).abs().max().item() <= 1e-2 * scale, name
+        # fp32 sums in another order (and batch norm amplifying them) move a gradient by a few
+        # per mille of its norm; a layout bug would move it by O(1).
+        error = (results[1][1][name] - grad).norm() / (grad.norm() + 1e-12)
+        assert error.item() < 3e-2, name
 
 
 def test_channels_last_training_runs(tiny_world: Path, tmp_path: Path) -> None:

@@ -184,6 +184,7 @@ class DayDistillation(DepthMethod):
 
     @override
     def on_fit_start(self) -> None:
+        super().on_fit_start()
         self._teacher = (self.teacher.to(device=self.device, dtype=self.dtype),)
 
     def teacher_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:

@@ -143,14 +143,18 @@ class DepthMethod(L.LightningModule):
     #: channels_last memory format (faster oneDNN convolutions on CPUs; same values).
     channels_last: bool = False
 
-    @override
-    def on_fit_start(self) -> None:
+    def apply_memory_format(self) -> None:
+        """Convert the networks to channels_last when :attr:`channels_last` is set."""
         if self.channels_last:
             self.to(memory_format=torch.channels_last)
 
     @override
+    def on_fit_start(self) -> None:
+        self.apply_memory_format()
+
+    @override
     def on_test_start(self) -> None:
-        self.on_fit_start()
+        self.apply_memory_format()
 
     @override
     def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
