@@ -212,3 +212,19 @@ def test_channels_last_training_runs(tiny_world: Path, tmp_path: Path) -> None:
                          "trainer.channels_last=true"))
     conv = trainer.lightning_module.depth_net.encoder.encoder.conv1.weight
     assert trainer.global_step == 2 and conv.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_bf16_mixed_precision_trains(tiny_world: Path, tmp_path: Path) -> None:
+    trainer = train(_cfg(tiny_world, tmp_path / "bf16", "trainer.max_steps=2",
+                         "trainer.precision=bf16-mixed"))
+    assert trainer.global_step == 2
+    state = trainer.lightning_module.state_dict()
+    assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())
+
+
+@pytest.mark.slow
+def test_compiled_networks_train_with_unchanged_keys(tiny_world: Path, tmp_path: Path) -> None:
+    trainer = train(_cfg(tiny_world, tmp_path / "compiled", "trainer.max_steps=1",
+                         "trainer.compile=true"))
+    assert trainer.global_step == 1
+    assert not any("_orig_mod" in key for key in trainer.lightning_module.state_dict())
