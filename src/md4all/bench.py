@@ -16,6 +16,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
@@ -62,7 +63,8 @@ def data_pipeline_samples_per_second(overrides: list[str], batches: int = 20) ->
     from hydra.utils import instantiate
 
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["paths.run_dir=.", *overrides])
+        cfg = compose("train", overrides=[f"paths.root_dir={Path.cwd()}", "paths.run_dir=.",
+                                          *overrides])
     datamodule = instantiate(cfg.dataset.datamodule)
     datamodule.prepare_data()
     loader = datamodule.train_dataloader()
