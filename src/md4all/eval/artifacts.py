@@ -215,9 +215,9 @@ def run(cfg: DictConfig) -> dict[str, float]:
     """Evaluate ``cfg.checkpoint`` on the rain frames of ``cfg.split``; writes artifacts.json."""
     if cfg.split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {cfg.split!r}")
-    run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)
     module = load_module(cfg.checkpoint, eval_min_depth=cfg.dataset.eval.min_depth,
                          eval_max_depth=cfg.dataset.eval.max_depth)
+    run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)  # once the checkpoint loaded safely
     device = "cuda" if torch.cuda.is_available() else "cpu"
     module = module.to(device).eval()
     datamodule = instantiate(cfg.dataset.datamodule)
