@@ -34,6 +34,10 @@ dataset:
     cache_dir: ${paths.cache_dir}/synthetic
     intrinsics: ${profile.intrinsics}
     lidar_collision: ${profile.lidar_collision}
+    # Resized-image cache (md4all.data.image_cache): set a folder to decode+resize each camera
+    # image once instead of every epoch, e.g. dataset.reader.image_cache_dir=${paths.cache_dir}/images
+    image_cache_dir: null
+    image_size: ["${dataset.datamodule.height}", "${dataset.datamodule.width}"]
   datamodule:
     _target_: md4all.data.datamodule.DepthDataModule
     prepare:

@@ -47,7 +47,9 @@ from md4all.data.conditions import (
     NIGHT_CLEAR,
     condition_from_description,
 )
+from md4all.data.image_cache import ResizedImageCache
 from md4all.data.io import read_image, read_lidar_bin, write_json_atomic
+from md4all.data.transforms import scale_intrinsics
 
 log = logging.getLogger(__name__)
 
@@ -540,6 +542,11 @@ class NuScenesDepth(torch.utils.data.Dataset):
     dataroot; ``K`` [4,4] float32 at the original resolution; ``POSE_GT`` dict[fid, [4,4]
     float32] key camera -> frame fid camera, fid != 0; ``DEPTH_GT`` [1,H,W] float32 (if
     ``load_depth``); ``CONDITION`` str; ``SAMPLE_ID`` the sample token; ``"dataroot"`` str.
+
+    With ``image_cache_dir`` and ``image_size`` the camera images come from a
+    :class:`ResizedImageCache` at ``image_size`` and ``K`` is scaled to it (the LiDAR depth GT is
+    still projected at the original resolution): the same values the transform would compute,
+    without decoding the full-size JPEGs every epoch.
     """
 
     def __init__(
@@ -556,6 +563,8 @@ class NuScenesDepth(torch.utils.data.Dataset):
         load_depth: bool = True,
         cache_dir: str | Path | None = None,
         transform: Callable[[dict], dict] | None = None,
+        image_cache_dir: str | Path | None = None,
+        image_size: Sequence[int] | None = None,
     ) -> None:
         if isinstance(conditions, str):
             conditions = (conditions,)
@@ -579,6 +588,11 @@ class NuScenesDepth(torch.utils.data.Dataset):
         self.load_depth = load_depth
         self.transform = transform
         self.cache_dir = Path(cache_dir) if cache_dir is not None else self.dataroot / CACHE_DIRNAME
+        self.image_cache = None
+        if image_cache_dir is not None:
+            if image_size is None or len(image_size) != 2:
+                raise ValueError("image_cache_dir needs image_size=[height, width]")
+            self.image_cache = ResizedImageCache(image_cache_dir, *(int(v) for v in image_size))
         self.samples, self.stats = self._load_or_build(drop_static, float(min_speed), intrinsics)
 
     def _cache_key(self, drop_static: bool, min_speed: float, intrinsics: str) -> dict[str, Any]:
@@ -683,8 +697,18 @@ class NuScenesDepth(torch.utils.data.Dataset):
         filenames = {int(fid): name for fid, name in record["filenames"].items()}
         K = np.eye(4, dtype=np.float32)
         K[:3, :3] = record["K"]
+        if self.image_cache is None:
+            images = {fid: read_image(self.dataroot / name) for fid, name in filenames.items()}
+            original_shape = images[0].shape[:2]
+        else:
+            loaded = {fid: self.image_cache.load(self.dataroot / name)
+                      for fid, name in filenames.items()}
+            images = {fid: image for fid, (image, _) in loaded.items()}
+            original_shape = loaded[0][1]
+            height, width = images[0].shape[:2]
+            K = scale_intrinsics(K, width / original_shape[1], height / original_shape[0])
         item: dict[str, Any] = {
-            keys.IMAGE: {fid: read_image(self.dataroot / name) for fid, name in filenames.items()},
+            keys.IMAGE: images,
             keys.FILENAME: filenames,
             keys.K: K,
             keys.POSE_GT: {
@@ -695,7 +719,7 @@ class NuScenesDepth(torch.utils.data.Dataset):
             "dataroot": str(self.dataroot),
         }
         if self.load_depth:
-            item[keys.DEPTH_GT] = self._depth(record, item[keys.IMAGE][0].shape)
+            item[keys.DEPTH_GT] = self._depth(record, original_shape)
         return self.transform(item) if self.transform is not None else item
 
     def _depth(self, record: Record, image_shape: tuple[int, ...]) -> np.ndarray:
