@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
 from torch.utils.flop_counter import FlopCounterMode
 
 from md4all.config import conf_dir
@@ -55,6 +56,15 @@ def count_flops(fn: Callable[[], object]) -> int:
     return counter.get_total_flops()
 
 
+def train_config(overrides: list[str], dataset: str | None = "nuscenes") -> DictConfig:
+    """``conf/train.yaml`` composed outside a Hydra run (paths relative to the working dir);
+    ``dataset`` first, so that ``overrides`` may replace it."""
+    first = [f"dataset={dataset}"] if dataset else []
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose("train", overrides=[*first, f"paths.root_dir={Path.cwd()}",
+                                           "paths.run_dir=.", *overrides])
+
+
 def data_pipeline_samples_per_second(overrides: list[str], batches: int = 20) -> tuple[float, str]:
     """Samples/s of the training DataLoader of ``dataset=...`` (after one warm-up batch).
 
@@ -62,9 +72,7 @@ def data_pipeline_samples_per_second(overrides: list[str], batches: int = 20) ->
     """
     from hydra.utils import instantiate
 
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=[f"paths.root_dir={Path.cwd()}", "paths.run_dir=.",
-                                          *overrides])
+    cfg = train_config(overrides, dataset=None)
     datamodule = instantiate(cfg.dataset.datamodule)
     datamodule.prepare_data()
     loader = datamodule.train_dataloader()
@@ -141,9 +149,7 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
     ``channels_last`` is what ``trainer.channels_last=true`` trains with (the networks and the
     image batches converted, :func:`md4all.methods.self_supervised.channels_last_batch`).
     """
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
-                                          "paths.run_dir=.", *overrides])
+    cfg = train_config(overrides)
     rows = []
     for layout in layouts:
         if layout not in ("NCHW", "channels_last"):
@@ -171,9 +177,7 @@ def exported_table(height: int, width: int, batch: int, repeats: int,
     """Latency of the exported depth net (ONNX Runtime, TorchScript) next to eager PyTorch."""
     from md4all.export import export_latency, latency_table
 
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
-                                          "paths.run_dir=.", *overrides])
+    cfg = train_config(overrides)
     torch.manual_seed(0)
     module = build_module(cfg.model, cfg.method)
     result = export_latency(module.depth_net, height=height, width=width, batch=batch,

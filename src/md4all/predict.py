@@ -41,6 +41,7 @@ import torch.nn.functional as F
 from torch import Tensor
 from tqdm import tqdm
 
+from md4all import runs
 from md4all.data.io import ImageReadError, read_image, write_bytes_atomic
 from md4all.data.transforms import resize_image
 from md4all.export import (
@@ -222,13 +223,11 @@ class Predictor:
 
 
 def resolve_device(device: str) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; otherwise the named device (checked)."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    resolved = torch.device(device)
-    if resolved.type == "cuda" and not torch.cuda.is_available():
-        raise PredictError(f"--device {device}: CUDA is not available here (use --device cpu)")
-    return resolved
+    """``--device``: ``auto`` picks CUDA when available (:func:`md4all.runs.resolve_device`)."""
+    try:
+        return runs.resolve_device(device, "--device")
+    except ValueError as error:
+        raise PredictError(str(error)) from error
 
 
 def load_predictor(model: str | Path, device: str = "auto", condition: str | None = None,

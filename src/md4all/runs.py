@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
+import torch
 from hydra.utils import instantiate
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
@@ -46,3 +47,17 @@ def make_trainer(trainer_cfg: DictConfig, **kwargs: Any) -> tuple[L.Trainer, dic
 def is_launched_rank() -> bool:
     """True in the processes a distributed launcher started besides global rank 0."""
     return rank_zero_only.rank != 0
+
+
+def resolve_device(name: str, key: str = "device") -> torch.device:
+    """``auto`` -> CUDA when available, else CPU; otherwise the named device, checked.
+
+    Raises:
+        ValueError: naming ``key`` when CUDA is asked for but not available.
+    """
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"{key}={name}: CUDA is not available here (use cpu)")
+    return device

@@ -30,6 +30,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from md4all.config import conf_dir
+from md4all.runs import resolve_device
 from md4all.translation.batch import translate_split
 from md4all.translation.translators import (
     GENERATOR_KEYS,
@@ -68,15 +69,6 @@ def build_translator(translator: DictConfig, options: DictConfig) -> Translator:
                  "another)", source["architecture"]["architecture"], architecture["architecture"])
     return GeneratorTranslator(generator, source, target=target, noise=bool(options.noise),
                                amp=bool(options.amp))
-
-
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    device = torch.device(name)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"translate.device={name}, but no CUDA device is available")
-    return device
 
 
 @contextmanager
@@ -125,7 +117,7 @@ def _translate(cfg: DictConfig, options: DictConfig) -> dict[str, Any]:
         factory, translator, name, int(cfg.dataset.height), int(cfg.dataset.width),
         frames=options.frames, source_condition=options.source_condition,
         batch_size=int(options.batch_size), num_workers=int(options.num_workers),
-        device=_device(str(options.device)), seed=int(cfg.seed),
+        device=resolve_device(str(options.device), "translate.device"), seed=int(cfg.seed),
         interpolation=options.interpolation, jpeg_quality=int(options.jpeg_quality),
         overwrite=bool(options.overwrite), limit=options.limit, dataset_info=info,
         progress=bool(options.progress))

@@ -43,7 +43,7 @@ from md4all.data.nuscenes import LIDAR, NuScenesDepth, lidar_depth_map
 from md4all.eval.metrics import DepthMetrics
 from md4all.eval.results import metrics_table
 from md4all.methods.build import load_module
-from md4all.runs import claim_run_dir
+from md4all.runs import claim_run_dir, resolve_device
 
 log = logging.getLogger(__name__)
 
@@ -218,7 +218,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     module = load_module(cfg.checkpoint, eval_min_depth=cfg.dataset.eval.min_depth,
                          eval_max_depth=cfg.dataset.eval.max_depth)
     run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)  # once the checkpoint loaded safely
-    device = "cuda" if torch.cuda.is_available() else "cpu"
+    device = resolve_device("auto")
     module = module.to(device).eval()
     datamodule = instantiate(cfg.dataset.datamodule)
     datamodule.prepare_data()
