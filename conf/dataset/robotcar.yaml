@@ -28,6 +28,10 @@ dataset:
     intrinsics_height: ${profile.robotcar_intrinsics_height}
     sdk_interpolation: ${profile.robotcar_sdk_interpolation}
     filter_full_image: ${profile.robotcar_filter_full_image}
+    # Resized-image cache (md4all.data.image_cache): set a folder to decode, crop and resize each
+    # image once instead of every epoch, e.g. dataset.reader.image_cache_dir=${paths.cache_dir}/images
+    image_cache_dir: null
+    image_size: ["${dataset.datamodule.height}", "${dataset.datamodule.width}"]
   datamodule:
     _target_: md4all.data.datamodule.DepthDataModule
     prepare: null

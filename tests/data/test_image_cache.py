@@ -56,3 +56,39 @@ def test_a_changed_source_is_read_again(tmp_path: Path) -> None:
     os.utime(source, ns=(source.stat().st_atime_ns, source.stat().st_mtime_ns + 10**9))
     second, _ = cache.load(source)
     assert second.min() == 200
+
+
+@pytest.mark.parametrize("intrinsics_height", ["cropped", "official"])
+def test_robotcar_cached_items_equal_uncached(tmp_path: Path, intrinsics_height: str,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """The cache crops the bonnet before resizing, and K is scaled by the cropped size."""
+    from md4all.data.robotcar import prepare
+    from md4all.data.robotcar.dataset import RobotCarDepth
+    from md4all.data.robotcar.testing import make_tiny_robotcar
+    from md4all.data.transforms import SampleTransform
+
+    prepare.scene_context.cache_clear()
+    root = make_tiny_robotcar(tmp_path / "robotcar").root  # 160x120 images, 96 rows kept
+    prepare.prepare(root)
+    transform = SampleTransform(32, 64)
+    common = dict(split="val", conditions=["day-clear", "night-clear"], frame_ids=[0, -1, 1],
+                  intrinsics_height=intrinsics_height, transform=transform)
+    plain = RobotCarDepth(root, **common)
+    cached = RobotCarDepth(root, image_cache_dir=tmp_path / "cache", image_size=[32, 64],
+                           **common)
+    for i in (0, len(plain) - 1):
+        a, b = plain[i], cached[i]
+        assert b[keys.IMAGE_INPUT].shape == (3, 32, 64)
+        for fid in a[keys.IMAGE]:
+            assert torch.equal(a[keys.IMAGE][fid], b[keys.IMAGE][fid])
+        assert torch.equal(a[keys.K], b[keys.K]) and torch.equal(a[keys.INV_K], b[keys.INV_K])
+        assert b[keys.DEPTH_GT].shape == (1, 96, 160)  # cropped full resolution
+        assert torch.equal(a[keys.DEPTH_GT], b[keys.DEPTH_GT])
+    assert [p.name for p in (tmp_path / "cache").iterdir()] == ["32x64-bonnet-crop"]
+    monkeypatch.setattr(image_cache, "read_image", lambda path: pytest.fail(f"decoded {path}"))
+    assert torch.equal(cached[0][keys.IMAGE_INPUT], plain[0][keys.IMAGE_INPUT])
+
+
+def test_a_crop_needs_a_tag(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="needs a tag"):
+        image_cache.ResizedImageCache(tmp_path, 32, 64, keep_rows=lambda h: h // 2)

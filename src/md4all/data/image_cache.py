@@ -5,12 +5,15 @@ costs more than the rest of the pipeline. :class:`ResizedImageCache` stores each
 (lossless, ``.npz``) with its original size, keyed by the source's path, size and modification
 time: a changed source is re-read, and the cached pixels equal :func:`resize_image`'s exactly.
 Readers that use it scale the intrinsics themselves (the transform then sees the network size).
+A reader that crops before resizing (RobotCar's bonnet) passes the crop as ``keep_rows``; its
+``tag`` names the crop in the cache folder, so crops never share entries.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,11 +29,20 @@ class ResizedImageCache:
         cache_dir: folder of the cache (created on first write); safe to share between workers
             and runs (writes are atomic; entries never change).
         height, width: the size images are resized to.
+        keep_rows: maps an original image height to the number of top rows kept before the
+            resize (a crop); None keeps the whole image. The original size returned is always
+            the uncropped one.
+        tag: names the crop in the folder (``<height>x<width>-<tag>``); required with
+            ``keep_rows``.
     """
 
-    def __init__(self, cache_dir: str | Path, height: int, width: int) -> None:
-        self.dir = Path(cache_dir) / f"{height}x{width}"
+    def __init__(self, cache_dir: str | Path, height: int, width: int,
+                 keep_rows: Callable[[int], int] | None = None, tag: str = "") -> None:
+        if keep_rows is not None and not tag:
+            raise ValueError("ResizedImageCache: a keep_rows crop needs a tag naming it")
+        self.dir = Path(cache_dir) / (f"{height}x{width}-{tag}" if tag else f"{height}x{width}")
         self.height, self.width = height, width
+        self.keep_rows = keep_rows
 
     def entry(self, path: Path) -> Path:
         """The cache file of ``path`` in its current version (size and modification time)."""
@@ -49,7 +61,8 @@ class ResizedImageCache:
             except (OSError, ValueError, KeyError):
                 pass  # a damaged entry is rebuilt below
         image = read_image(path)
-        resized = resize_image(image, self.height, self.width)
+        kept = image if self.keep_rows is None else image[: self.keep_rows(image.shape[0])]
+        resized = resize_image(kept, self.height, self.width)
         buffer = io.BytesIO()
         np.savez(buffer, image=resized, size=np.asarray(image.shape[:2], dtype=np.int64))
         write_bytes_atomic(entry, buffer.getvalue())

@@ -11,7 +11,9 @@ Reads what ``python -m md4all.data robotcar prepare`` wrote (see :mod:`.prepare`
   80 %: 1280x960 -> 1280x768) already applied, so ``SampleTransform`` resizes 1280x768 -> the
   network size and scales K by the true factors. ``intrinsics_height="official"`` reproduces the
   authors' K (row 1 scaled by H_net / 960 instead of H_net / 768, Q2) by pre-scaling row 1 of
-  the returned K by 768 / 960.
+  the returned K by 768 / 960. With ``image_cache_dir`` the cropped images come from a
+  :class:`ResizedImageCache` already at ``image_size`` and K is scaled to it here (by the same
+  factors); the depth GT stays at the cropped full resolution.
 - ``DEPTH_GT``: the ``.pcd.bin`` cloud projected at 1280x960 (round, nearest point, Q16) and
   cropped to ``[1,768,1280]``.
 - ``POSE_GT``: key camera -> frame camera (optical axes, x right, y down, z forward) from the
@@ -34,8 +36,10 @@ import torch
 
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR, NIGHT_CLEAR
+from md4all.data.image_cache import ResizedImageCache
 from md4all.data.io import read_image
 from md4all.data.robotcar import camera, formats, laser, prepare
+from md4all.data.transforms import scale_intrinsics
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +95,8 @@ class RobotCarDepth(torch.utils.data.Dataset):
         filter_full_image: bool = False,
         use_filter: bool = True,
         transform: Callable[[dict], dict] | None = None,
+        image_cache_dir: str | Path | None = None,
+        image_size: Sequence[int] | None = None,
     ) -> None:
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
@@ -115,6 +121,13 @@ class RobotCarDepth(torch.utils.data.Dataset):
         self.load_depth = load_depth
         self.sdk_interpolation = sdk_interpolation
         self.transform = transform
+        self.image_cache = None
+        if image_cache_dir is not None:
+            if image_size is None or len(image_size) != 2:
+                raise ValueError(f"image_cache_dir needs image_size=[height, width], got "
+                                 f"{image_size!r}")
+            self.image_cache = ResizedImageCache(image_cache_dir, *(int(v) for v in image_size),
+                                                 keep_rows=camera.crop_height, tag="bonnet-crop")
         model = formats.read_camera_model(self.root / "models", with_lut=False)
         self.G_camera_image = model.G_camera_image
         self.model = model
@@ -190,13 +203,25 @@ class RobotCarDepth(torch.utils.data.Dataset):
         sample = self.samples[i]
         filenames = {fid: prepare.rgb_relpath(sample["scene"], t)
                      for fid, t in sample["frames"].items()}
-        full = {fid: read_image(self.root / name) for fid, name in filenames.items()}
-        height, width = full[0].shape[:2]
-        rows = camera.crop_height(height)
+        if self.image_cache is None:
+            full = {fid: read_image(self.root / name) for fid, name in filenames.items()}
+            height, width = full[0].shape[:2]
+            rows = camera.crop_height(height)
+            images = {fid: np.ascontiguousarray(img[:rows]) for fid, img in full.items()}
+            K = self.intrinsics(height)
+        else:
+            loaded = {fid: self.image_cache.load(self.root / name)
+                      for fid, name in filenames.items()}
+            images = {fid: image for fid, (image, _) in loaded.items()}
+            height, width = loaded[0][1]
+            rows = camera.crop_height(height)
+            net_height, net_width = images[0].shape[:2]
+            # float64, as SampleTransform's own scaling: items equal the uncached ones exactly
+            K = scale_intrinsics(self.intrinsics(height), net_width / width, net_height / rows)
         item: dict[str, Any] = {
-            keys.IMAGE: {fid: np.ascontiguousarray(img[:rows]) for fid, img in full.items()},
+            keys.IMAGE: images,
             keys.FILENAME: filenames,
-            keys.K: self.intrinsics(height),
+            keys.K: K,
             keys.CONDITION: sample["condition"],
             keys.SAMPLE_ID: f"{sample['scene']}/{sample['frames'][0]}",
             keys.DATAROOT: str(self.root),
