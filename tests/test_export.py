@@ -1,4 +1,5 @@
-"""md4all.export: ONNX and TorchScript parity with PyTorch, metadata, CLI, latency helper."""
+"""md4all.export: ONNX, TorchScript and AOTInductor parity with PyTorch, metadata, CLI,
+latency helper."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
 from md4all.export import (
+    SUFFIXES,
     DeployedDepthNet,
     ExportError,
     TorchScriptRunner,
@@ -54,11 +56,11 @@ def _images(batch: int, seed: int = 5) -> torch.Tensor:
     return torch.rand(batch, 3, *SIZE, generator=torch.Generator().manual_seed(seed))
 
 
-@pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
+@pytest.mark.parametrize("fmt", ["onnx", "torchscript", "aoti"])
 def test_exported_model_matches_pytorch(tmp_path: Path, checkpoint: Path, fmt: str) -> None:
     if fmt == "onnx":
         pytest.importorskip("onnxruntime")
-    out = tmp_path / ("depth.onnx" if fmt == "onnx" else "depth.pt")
+    out = tmp_path / f"depth{SUFFIXES[fmt]}"
     result = export(checkpoint, fmt, out)
     assert result.max_abs_error < 1e-3  # metres
     assert result.info.input_size == SIZE and result.info.format == fmt
@@ -74,6 +76,9 @@ def test_exported_model_matches_pytorch(tmp_path: Path, checkpoint: Path, fmt: s
     torch.testing.assert_close(actual, expected, rtol=1e-5, atol=1e-3)
     torch.testing.assert_close(expected, expected_net, rtol=0, atol=0)
     assert float(actual.min()) >= 0.1 - 1e-5 and float(actual.max()) <= 80.0 + 1e-3
+    if fmt == "aoti":
+        with pytest.raises(ExportError, match="compiled for the CPU"):
+            load_exported(out, device="cuda")
 
 
 def test_onnx_file_has_a_recent_opset_and_a_dynamic_batch(tmp_path: Path, checkpoint: Path
@@ -149,7 +154,7 @@ def test_module_entry_point_runs(tmp_path: Path, checkpoint: Path) -> None:
 def test_export_latency_reports_both_side_by_side(checkpoint: Path) -> None:
     pytest.importorskip("onnxruntime")
     result = export_latency(load_depth_net(checkpoint), height=64, width=128, repeats=2,
-                            warmup=1, peak_gflops=100.0)
+                            warmup=1, peak_gflops=100.0, formats=("onnx", "torchscript"))
     for name in ("eager", "onnx", "torchscript"):
         assert result[f"{name}_ms"] > 0 and result[f"{name}_of_peak"] > 0
     for name in ("onnx", "torchscript"):

@@ -7,7 +7,7 @@ import torch
 import torch.nn.functional as F
 from kornia.filters import box_blur
 
-from md4all.ops import box_mean, box_mean_adjoint, fold_reflection, reflection_pad1
+from md4all.ops import box_mean, box_mean_adjoint, fold_reflection, reflection_pad1, stem_max_pool
 
 
 @pytest.fixture
@@ -72,3 +72,38 @@ class TestBoxMean:
 
 def test_fold_reflection_shape() -> None:
     assert fold_reflection(torch.zeros(2, 3, 6, 9)).shape == (2, 3, 4, 7)
+
+
+def test_fold_reflection_keeps_channels_last() -> None:
+    grad = torch.randn(1, 8, 6, 9, dtype=torch.float64)
+    folded = fold_reflection(grad.contiguous(memory_format=torch.channels_last))
+    assert folded.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(folded, fold_reflection(grad))
+
+
+class TestStemMaxPool:
+    @pytest.mark.parametrize("channels_last", [False, True])
+    @pytest.mark.parametrize("shape", [(2, 5, 9, 12), (1, 4, 8, 8)])
+    def test_values_and_gradient_equal_torch(self, shape: tuple[int, ...],
+                                             channels_last: bool) -> None:
+        generator = torch.Generator().manual_seed(1)
+        x = torch.randn(*shape, dtype=torch.float64, generator=generator)
+        x[0, 0] = 0.0  # whole windows of ties (as after a ReLU): the first maximum must win
+        x[-1, -1, 2:5, 3:6] = 1.0
+        layout = torch.channels_last if channels_last else torch.contiguous_format
+        ours = x.clone(memory_format=layout).requires_grad_()
+        theirs = x.clone().requires_grad_()
+        out = stem_max_pool(ours)
+        expected = F.max_pool2d(theirs, 3, 2, 1)
+        assert torch.equal(out, expected)
+        assert out.is_contiguous(memory_format=layout)
+        grad = torch.randn(expected.shape, dtype=torch.float64, generator=generator)
+        out.backward(grad)
+        expected.backward(grad)
+        assert torch.equal(ours.grad, theirs.grad)
+        assert ours.grad.is_contiguous(memory_format=layout)
+
+    def test_without_gradient(self, x: torch.Tensor) -> None:
+        with torch.no_grad():
+            assert torch.equal(stem_max_pool(x), F.max_pool2d(x, 3, 2, 1))
+            assert stem_max_pool(x).is_contiguous()

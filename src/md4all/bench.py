@@ -6,8 +6,12 @@ FLOPs of each (convolutions and matmuls, counted by ``torch.utils.flop_counter``
 achieved fraction of a large-matmul GFLOP/s peak measured in the same run, and samples/s.
 ``--data-pipeline`` adds the samples/s of a dataset config's training DataLoader (reading,
 resizing, mixing, augmenting, collating with its workers), to compare with the step's: the
-model is never starved while the pipeline delivers more. Timings on shared machines are noisy:
-compare the fractions, measured side by side, not absolute seconds.
+model is never starved while the pipeline delivers more.
+
+Timings on shared machines are noisy, and the machine's matmul peak itself moves from minute to
+minute (on the 2-core development VM between ~180 and ~370 GFLOP/s). Every fraction is therefore
+measured side by side: each timed call is bracketed by matmul peak samples, its fraction is its
+GFLOP/s over the mean of the two peaks around it, and the table reports medians over the calls.
 """
 
 from __future__ import annotations
@@ -46,6 +50,59 @@ def matmul_peak_gflops(n: int = 2048, repeats: int = 5) -> float:
     a, b = torch.randn(n, n), torch.randn(n, n)
     seconds = median_seconds(lambda: a @ b, repeats)
     return 2 * n**3 / seconds / 1e9
+
+
+class PeakSampler:
+    """Samples the matmul peak between timed calls: ``sample()`` -> GFLOP/s of the fastest of
+    ``tries`` ``n x n`` fp32 matmuls (a short burst, so it sees the machine's current state)."""
+
+    def __init__(self, n: int = 2048, tries: int = 2) -> None:
+        self.a, self.b = torch.randn(n, n), torch.randn(n, n)
+        self.flop, self.tries = 2 * n**3, tries
+        self.out = torch.empty(n, n)
+        torch.mm(self.a, self.b, out=self.out)  # warm-up
+
+    def sample(self) -> float:
+        best = float("inf")
+        for _ in range(self.tries):
+            start = time.perf_counter()
+            torch.mm(self.a, self.b, out=self.out)
+            best = min(best, time.perf_counter() - start)
+        return self.flop / best / 1e9
+
+
+def side_by_side(calls: dict[str, Callable[[], object]], repeats: int, warmup: int = 2,
+                 sampler: PeakSampler | None = None) -> dict[str, dict[str, float]]:
+    """Time ``calls`` round-robin, each call bracketed by matmul peak samples.
+
+    Returns per name ``{"seconds": median, "best": fastest, "peak": median bracketing peak
+    (GFLOP/s), "pairs": per call (seconds, mean of the peaks before and after it)}``; pass the
+    pairs to :func:`fraction_of_peak`.
+    """
+    sampler = sampler or PeakSampler()
+    for _ in range(warmup):
+        for fn in calls.values():
+            fn()
+    pairs: dict[str, list[tuple[float, float]]] = {name: [] for name in calls}
+    before = sampler.sample()
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            start = time.perf_counter()
+            fn()
+            seconds = time.perf_counter() - start
+            after = sampler.sample()
+            pairs[name].append((seconds, (before + after) / 2))
+            before = after
+    return {name: {"seconds": statistics.median(t for t, _ in samples),
+                   "best": min(t for t, _ in samples),
+                   "peak": statistics.median(p for _, p in samples),
+                   "pairs": samples}
+            for name, samples in pairs.items()}
+
+
+def fraction_of_peak(flops: float, pairs: list[tuple[float, float]]) -> float:
+    """Median over calls of (``flops`` / call seconds) / bracketing peak GFLOP/s."""
+    return statistics.median(flops / seconds / 1e9 / peak for seconds, peak in pairs)
 
 
 def count_flops(fn: Callable[[], object]) -> int:
@@ -128,17 +185,17 @@ def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout:
     def infer() -> None:
         depth_net(image, conditions)
 
-    peak_before = matmul_peak_gflops()
     rows = []
     for name, fn, training in (("training step", train_step, True),
                                ("depth inference", infer, False)):
         module.train(training)
         flops = count_flops(fn)
-        seconds = median_seconds(fn, repeats)
-        gflops = flops / seconds / 1e9
-        peak = max(peak_before, matmul_peak_gflops())
+        timed = side_by_side({name: fn}, repeats)[name]
+        seconds = timed["seconds"]
+        fraction = fraction_of_peak(flops, timed["pairs"])
         rows.append(f"| {name} | {layout} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
-                    f"{flops / 1e9:.2f} | {gflops:.1f} | {peak:.0f} | {100 * gflops / peak:.0f} % |")
+                    f"{flops / 1e9:.2f} | {flops / seconds / 1e9:.1f} | {timed['peak']:.0f} | "
+                    f"{100 * fraction:.0f} % |")
     return rows
 
 
@@ -163,8 +220,8 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
         rows += _rows(module, data, batch, repeats, layout)
     header = [
         f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads; "
-        "each fraction uses the best 2048² matmul GFLOP/s measured before and right after "
-        "that row",
+        "medians over the calls; each call's fraction is against the 2048² matmul GFLOP/s "
+        "sampled right before and after it",
         "",
         "| what | layout | time | samples/s | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
         "|---|---|---:|---:|---:|---:|---:|---:|",

@@ -9,8 +9,12 @@ one condition (``--condition day|night``). Formats:
   convolutions; :class:`OnnxRunner` runs it with all of onnxruntime's graph optimisations.
 - ``torchscript``: traced and frozen (BatchNorm folded, constants propagated);
   :class:`TorchScriptRunner` loads it (channels_last inside, frozen).
+- ``aoti`` (``.pt2``): ``torch.export`` + AOTInductor, compiled ahead of time with freezing
+  (BatchNorm folded, weights pre-packed, activations and padding fused into oneDNN
+  convolutions); exporting needs a C++ compiler, running needs only PyTorch
+  (:class:`AotiRunner`). CPU only. The fastest on the CPU (README, Export).
 
-Both files carry a JSON description (input size, depth range, normalisation, condition, source;
+Every file carries a JSON description (input size, depth range, normalisation, condition, source;
 :class:`ExportInfo`). After writing, the exported model is run against PyTorch on random images
 and the largest absolute depth difference (metres) is printed and returned.
 
@@ -27,7 +31,6 @@ import logging
 import statistics
 import sys
 import tempfile
-import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -41,17 +44,19 @@ from torch import Tensor, nn
 from md4all.data.io import write_bytes_atomic
 from md4all.models.depth_net import MIN_SIZE, STRIDE
 from md4all.models.normalization import InputNormalizer
-from md4all.ops import ReflectionPad1
+from md4all.ops import ReflectionPad1, StemMaxPool
 
 log = logging.getLogger(__name__)
 
-FORMATS = ("onnx", "torchscript")
+FORMATS = ("onnx", "torchscript", "aoti")
 CONDITIONS = ("day", "night")
 DEFAULT_OPSET = 18
 DEFAULT_SIZE = (320, 576)  # nuScenes network input (H, W), spec §5.1
 METADATA_KEY = "md4all"  # ONNX metadata_props key / TorchScript extra file name (JSON)
 INPUT_NAME, OUTPUT_NAME = "image", "depth"
 TORCHSCRIPT_SUFFIXES = (".pt", ".pts", ".ts", ".torchscript")
+AOTI_SUFFIX = ".pt2"
+EXPORTED_SUFFIXES = (".onnx", AOTI_SUFFIX, *TORCHSCRIPT_SUFFIXES)
 
 
 class ExportError(RuntimeError):
@@ -68,7 +73,7 @@ class ExportInfo:
         normalization: the depth net's own normalisation mode (``InputNormalizer.mode``).
         condition: ``day``/``night`` for a daytime-normalised net (the stats baked in), else None.
         source: the checkpoint it was exported from.
-        format: ``onnx`` or ``torchscript``.
+        format: ``onnx``, ``torchscript`` or ``aoti``.
     """
 
     input_size: tuple[int, int]
@@ -115,14 +120,16 @@ def fixed_normalizer(normalizer: InputNormalizer, condition: str | None) -> Inpu
 
 
 def inference_copy(depth_net: nn.Module) -> nn.Module:
-    """An eval-mode copy of ``depth_net`` whose layers trace and export: the training-only
-    autograd functions (:class:`md4all.ops.ReflectionPad1`, a cheaper backward) become
-    ``nn.ReflectionPad2d(1)``, which computes the same values."""
+    """An eval-mode copy of ``depth_net`` whose layers trace and export: md4all's CPU-tuned
+    operations (:mod:`md4all.ops`) become the PyTorch layers that compute the same values,
+    ``nn.ReflectionPad2d(1)`` and ``nn.MaxPool2d(3, 2, 1)``."""
     net = copy.deepcopy(depth_net).eval()
     for module in list(net.modules()):
         for name, child in list(module.named_children()):
             if isinstance(child, ReflectionPad1):
                 setattr(module, name, nn.ReflectionPad2d(1))
+            elif isinstance(child, StemMaxPool):
+                setattr(module, name, nn.MaxPool2d(3, stride=2, padding=1))
     return net
 
 
@@ -261,6 +268,31 @@ def torchscript_bytes(model: DeployedDepthNet, input_size: tuple[int, int],
     return buffer.getvalue()
 
 
+def aoti_bytes(model: DeployedDepthNet, input_size: tuple[int, int], info: ExportInfo) -> bytes:
+    """An AOTInductor package (``.pt2``) of ``model`` for the CPU: dynamic batch, fixed
+    ``input_size``, frozen weights, ``info`` in the package metadata.
+
+    Raises:
+        ExportError: ``torch.export`` or the ahead-of-time compilation failed (it needs a C++
+            compiler, e.g. g++).
+    """
+    from torch._inductor import aoti_compile_and_package
+
+    batch = torch.export.Dim("batch", min=1)
+    buffer = io.BytesIO()
+    try:
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            program = torch.export.export(model, (_example(2, input_size),),
+                                          dynamic_shapes={"image": {0: batch}})
+            aoti_compile_and_package(program, package_path=buffer, inductor_configs={
+                "freezing": True, "aot_inductor.metadata": {METADATA_KEY: info.to_json()}})
+    except Exception as error:  # noqa: BLE001 - export and inductor raise many error types
+        raise ExportError(f"AOTInductor export failed (it needs a C++ compiler such as g++): "
+                          f"{type(error).__name__}: {error}") from error
+    return buffer.getvalue()
+
+
 @contextmanager
 def _quiet_tracing() -> Iterator[None]:
     """Silence the tracer's warnings about the forward's shape checks (they hold) and the
@@ -354,14 +386,49 @@ class TorchScriptRunner:
             return self.module(images.to(self.device, torch.float32))
 
 
-def load_exported(path: str | Path, device: str = "cpu",
-                  threads: int | None = None) -> OnnxRunner | TorchScriptRunner:
-    """An :class:`OnnxRunner` for ``.onnx`` files, else a :class:`TorchScriptRunner`."""
+class AotiRunner:
+    """Run an exported AOTInductor package (``.pt2``) on the CPU.
+
+    Args:
+        path: the ``.pt2`` file (with md4all metadata).
+        device: ``cpu`` (the package is compiled for the CPU).
+    """
+
+    def __init__(self, path: str | Path, device: str = "cpu") -> None:
+        from torch._inductor import aoti_load_package
+
+        self.path = Path(path)
+        if torch.device(device).type != "cpu":
+            raise ExportError(f"{self.path} is compiled for the CPU; use --device cpu, or the "
+                              "onnx / torchscript format on a GPU")
+        try:
+            self.model = aoti_load_package(str(self.path))
+            meta = self.model.get_metadata()
+        except Exception as error:  # noqa: BLE001 - the loader raises RuntimeError and others
+            raise ExportError(f"cannot load {self.path} as an AOTInductor package: "
+                              f"{error}") from error
+        if METADATA_KEY not in meta:
+            raise ExportError(f"{self.path} has no md4all metadata: export it with md4all.export")
+        self.info = ExportInfo.from_json(meta[METADATA_KEY], str(self.path))
+
+    def __call__(self, images: Tensor) -> Tensor:
+        """``[B,3,H,W]`` float32 in [0,1] -> depth (m) ``[B,1,H,W]`` on the CPU."""
+        with torch.inference_mode():
+            return self.model(images.detach().to("cpu", torch.float32).contiguous())
+
+
+def load_exported(path: str | Path, device: str = "cpu", threads: int | None = None
+                  ) -> OnnxRunner | TorchScriptRunner | AotiRunner:
+    """An :class:`OnnxRunner` for ``.onnx``, an :class:`AotiRunner` for ``.pt2`` files, else a
+    :class:`TorchScriptRunner`."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"exported model not found: {path}")
-    if path.suffix.lower() == ".onnx":
+    suffix = path.suffix.lower()
+    if suffix == ".onnx":
         return OnnxRunner(path, device, threads)
+    if suffix == AOTI_SUFFIX:
+        return AotiRunner(path, device)
     return TorchScriptRunner(path, device)
 
 
@@ -405,7 +472,7 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
 
     Args:
         checkpoint: a training checkpoint (.ckpt) or run folder.
-        fmt: ``onnx`` or ``torchscript``.
+        fmt: ``onnx``, ``torchscript`` or ``aoti``.
         out: the file to write (never overwritten unless ``overwrite``).
         condition: ``day``/``night`` for a daytime-normalised net.
         input_size: ``(H, W)``; default: the checkpoint's training size, else 320x576.
@@ -427,12 +494,26 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
         log.warning("--condition %s ignored: the depth net normalises with mode %r",
                     condition, model.normalization)
     info = model.info(size, source=str(checkpoint), fmt=fmt)
-    data = onnx_bytes(model, size, info, opset) if fmt == "onnx" else torchscript_bytes(
-        model, size, info)
+    data = serialize(model, fmt, size, info, opset)
     write_bytes_atomic(out, data, overwrite=overwrite)
     runner = load_exported(out)
     error = parity_error(model, runner, _example(parity_batch, size, seed=1))
     return ExportResult(out, info, error, parity_batch)
+
+
+def serialize(model: DeployedDepthNet, fmt: str, size: tuple[int, int], info: ExportInfo,
+              opset: int = DEFAULT_OPSET) -> bytes:
+    """The bytes of ``model`` exported as ``fmt`` (one of :data:`FORMATS`)."""
+    if fmt == "onnx":
+        return onnx_bytes(model, size, info, opset)
+    if fmt == "torchscript":
+        return torchscript_bytes(model, size, info)
+    if fmt == "aoti":
+        return aoti_bytes(model, size, info)
+    raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
+
+
+SUFFIXES = {"onnx": ".onnx", "torchscript": ".pt", "aoti": AOTI_SUFFIX}
 
 
 def _exported_runners(model: DeployedDepthNet, size: tuple[int, int], formats: Sequence[str],
@@ -440,14 +521,9 @@ def _exported_runners(model: DeployedDepthNet, size: tuple[int, int], formats: S
     runners: dict[str, Callable[[Tensor], Tensor]] = {}
     for fmt in formats:
         info = model.info(size, source="export_latency", fmt=fmt)
-        if fmt == "onnx":
-            path = write_bytes_atomic(folder / "depth.onnx", onnx_bytes(model, size, info))
-            runners[fmt] = OnnxRunner(path, threads=threads)
-        elif fmt == "torchscript":
-            path = write_bytes_atomic(folder / "depth.pt", torchscript_bytes(model, size, info))
-            runners[fmt] = TorchScriptRunner(path)
-        else:
-            raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
+        data = serialize(model, fmt, size, info)
+        path = write_bytes_atomic(folder / f"depth{SUFFIXES[fmt]}", data)
+        runners[fmt] = load_exported(path, threads=threads)
     return runners
 
 
@@ -466,8 +542,10 @@ def export_latency(
 ) -> dict[str, Any]:
     """Latency of eager PyTorch fp32 and of the exported models, measured side by side.
 
-    The calls are interleaved (eager, onnx, torchscript, eager, ...) so that load changes on a
-    shared machine hit every backend alike; each time is the median over ``repeats``. Eager is
+    The calls are interleaved (eager, onnx, torchscript, aoti, eager, ...) and each is bracketed
+    by matmul peak samples (:func:`md4all.bench.side_by_side`), so that load changes on a shared
+    machine hit every backend and the peak alike; times are medians over ``repeats``, fractions
+    the medians of each call's GFLOP/s over its bracketing peak. Eager is
     ``depth_net(image, conditions)`` under ``torch.inference_mode`` (as ``md4all.bench``).
 
     Args:
@@ -475,16 +553,16 @@ def export_latency(
         height, width, batch: the input ``[batch,3,height,width]``.
         formats: exported formats to time.
         threads: intra-op threads of onnxruntime; default PyTorch's (``torch.get_num_threads``).
-        peak_gflops: the matmul peak for the ``*_of_peak`` fractions; default
-            ``md4all.bench.matmul_peak_gflops`` measured before and after (best of the two).
+        peak_gflops: a fixed matmul peak for the ``*_of_peak`` fractions (tests); default the
+            bracketing samples.
 
     Returns:
         ``{"eager_ms", "<fmt>_ms" (medians), "eager_best_ms", "<fmt>_best_ms" (fastest call),
         "<fmt>_speedup" (eager / exported, medians), "<fmt>_best_speedup" (fastest calls),
-        "<fmt>_max_abs_error" (metres), "gflop" (eager FLOP count), "peak_gflops",
-        "eager_of_peak", "<fmt>_of_peak" (medians), "threads", "size", "batch"}``.
+        "<fmt>_max_abs_error" (metres), "gflop" (eager FLOP count), "peak_gflops" (median
+        sample), "eager_of_peak", "<fmt>_of_peak", "threads", "size", "batch"}``.
     """
-    from md4all.bench import count_flops, matmul_peak_gflops
+    from md4all.bench import PeakSampler, count_flops, fraction_of_peak, side_by_side
 
     size = check_input_size((height, width))
     threads = threads or default_threads()
@@ -499,7 +577,6 @@ def export_latency(
         result: dict[str, Any] = {"size": list(size), "batch": batch, "threads": threads}
         for name, runner in runners.items():
             result[f"{name}_max_abs_error"] = parity_error(model, runner, image)
-        peak = peak_gflops or matmul_peak_gflops()
 
         @torch.inference_mode()
         def eager() -> None:
@@ -507,27 +584,19 @@ def export_latency(
 
         calls: dict[str, Callable[[], object]] = {"eager": eager}
         calls.update({name: (lambda r=runner: r(image)) for name, runner in runners.items()})
-        times: dict[str, list[float]] = {name: [] for name in calls}
-        for _ in range(warmup):
-            for fn in calls.values():
-                fn()
-        for _ in range(repeats):
-            for name, fn in calls.items():
-                start = time.perf_counter()
-                fn()
-                times[name].append(time.perf_counter() - start)
-        if peak_gflops is None:
-            peak = max(peak, matmul_peak_gflops())
-    result.update({"gflop": flops / 1e9, "peak_gflops": peak})
-    eager_s, eager_best = statistics.median(times["eager"]), min(times["eager"])
-    for name, samples in times.items():
-        seconds, best = statistics.median(samples), min(samples)
-        result[f"{name}_ms"] = seconds * 1e3
-        result[f"{name}_best_ms"] = best * 1e3
-        result[f"{name}_of_peak"] = flops / seconds / 1e9 / peak
+        timed = side_by_side(calls, repeats, warmup, PeakSampler())
+    peaks = [p for t in timed.values() for _, p in t["pairs"]]
+    result.update({"gflop": flops / 1e9,
+                   "peak_gflops": peak_gflops or statistics.median(peaks)})
+    eager_s, eager_best = timed["eager"]["seconds"], timed["eager"]["best"]
+    for name, t in timed.items():
+        result[f"{name}_ms"] = t["seconds"] * 1e3
+        result[f"{name}_best_ms"] = t["best"] * 1e3
+        result[f"{name}_of_peak"] = (flops / t["seconds"] / 1e9 / peak_gflops if peak_gflops
+                                     else fraction_of_peak(flops, t["pairs"]))
         if name != "eager":
-            result[f"{name}_speedup"] = eager_s / seconds
-            result[f"{name}_best_speedup"] = eager_best / best
+            result[f"{name}_speedup"] = eager_s / t["seconds"]
+            result[f"{name}_best_speedup"] = eager_best / t["best"]
     return result
 
 
@@ -536,7 +605,7 @@ def latency_table(result: dict[str, Any]) -> str:
     height, width = result["size"]
     lines = [
         f"exported depth inference: {width}x{height}, batch {result['batch']}, fp32, "
-        f"{result['threads']} threads, {result['gflop']:.2f} GFLOP, matmul peak "
+        f"{result['threads']} threads, {result['gflop']:.2f} GFLOP, median matmul peak "
         f"{result['peak_gflops']:.0f} GFLOP/s",
         "",
         "| backend | median | fastest | vs eager (median / fastest) | GFLOP/s | of peak | "
@@ -559,11 +628,12 @@ def latency_table(result: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.export",
-        description="Export the depth net of a checkpoint to ONNX or TorchScript: image "
+        description="Export the depth net of a checkpoint to ONNX, TorchScript or an "
+                    "AOTInductor package: image "
                     "[B,3,H,W] RGB in [0,1] -> depth [B,1,H,W] in metres.")
     parser.add_argument("checkpoint", help="training checkpoint (.ckpt) or run folder")
     parser.add_argument("--format", choices=FORMATS, required=True)
-    parser.add_argument("--out", required=True, type=Path, help="file to write (.onnx / .pt)")
+    parser.add_argument("--out", required=True, type=Path, help="file to write (.onnx / .pt / .pt2)")
     parser.add_argument("--condition", choices=CONDITIONS, default=None,
                         help="statistics of a time-dependent (daytime) normalisation")
     parser.add_argument("--height", type=int, default=None,

@@ -27,7 +27,8 @@ def fold_reflection(grad_padded: Tensor) -> Tensor:
     rows[:, :, -2] += grad_padded[:, :, -1]
     rows[:, :, :, 2] += rows[:, :, :, 0]  # padded column 2 is input column 1
     rows[:, :, :, -3] += rows[:, :, :, -1]
-    return rows[:, :, :, 1:-1].contiguous()
+    # in the gradient's own memory format: a channels_last network keeps channels_last grads
+    return rows[:, :, :, 1:-1].clone(memory_format=torch.preserve_format)
 
 
 class _ReflectionPad1(torch.autograd.Function):
@@ -86,3 +87,52 @@ def box_mean_adjoint(grad: Tensor) -> Tensor:
     (a zero-padded box mean of size ``[H+2,W+2]``); the reflection is then folded back.
     """
     return fold_reflection(_box_mean_valid(F.pad(grad, (2, 2, 2, 2))))
+
+
+class _StemMaxPool(torch.autograd.Function):
+    """``F.max_pool2d(x, 3, 2, 1)`` with each pass in the layout where PyTorch's CPU kernel is
+    fast: the forward in channels_last (~3x faster than NCHW), the backward in NCHW (~3x faster
+    than channels_last). Both kernels pick the first maximum of a window in the same scan order,
+    so the indices, and with them the gradients, are those of ``F.max_pool2d``."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor) -> Tensor:
+        layout = (torch.channels_last if x.is_contiguous(memory_format=torch.channels_last)
+                  and not x.is_contiguous() else torch.contiguous_format)
+        out, indices = torch.ops.aten.max_pool2d_with_indices(
+            x.contiguous(memory_format=torch.channels_last), [3, 3], [2, 2], [1, 1])
+        ctx.save_for_backward(indices)
+        ctx.input_shape, ctx.layout = x.shape, layout
+        return out.contiguous(memory_format=layout)
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> Tensor:
+        (indices,) = ctx.saved_tensors
+        # the kernel reads only the input's shape and layout: an NCHW placeholder will do
+        placeholder = grad.new_empty(ctx.input_shape)
+        grad_input = torch.ops.aten.max_pool2d_with_indices_backward(
+            grad.contiguous(), placeholder, [3, 3], [2, 2], [1, 1], [1, 1], False,
+            indices.contiguous())
+        return grad_input.contiguous(memory_format=ctx.layout)
+
+
+def stem_max_pool(x: Tensor) -> Tensor:
+    """ResNet's stem pooling ``max_pool2d(kernel 3, stride 2, padding 1)``:
+    ``[B,C,H,W] -> [B,C,ceil(H/2),ceil(W/2)]``, output in the input's memory format.
+
+    CPU tensors that need a gradient take :class:`_StemMaxPool`; anything else (no gradient,
+    GPUs, tracing) PyTorch's own operation, forward in channels_last on the CPU.
+    """
+    if x.device.type != "cpu" or torch.jit.is_tracing() or torch.compiler.is_compiling():
+        return F.max_pool2d(x, 3, 2, 1)
+    if x.requires_grad and torch.is_grad_enabled():
+        return _StemMaxPool.apply(x)
+    out = F.max_pool2d(x.contiguous(memory_format=torch.channels_last), 3, 2, 1)
+    return out if x.is_contiguous(memory_format=torch.channels_last) else out.contiguous()
+
+
+class StemMaxPool(nn.Module):
+    """Module form of :func:`stem_max_pool` (no parameters, so no state-dict keys)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        return stem_max_pool(x)

@@ -1,7 +1,8 @@
 """Depth for your own images and videos: ``python -m md4all.predict MODEL INPUT... --out DIR``.
 
 ``MODEL`` is a training checkpoint (``.ckpt`` or run folder, also converted authors'
-checkpoints) or an exported model (``.onnx``, TorchScript ``.pt``; see ``md4all.export``).
+checkpoints) or an exported model (``.onnx``, TorchScript ``.pt``, AOTInductor ``.pt2``; see
+``md4all.export``).
 ``INPUT`` is any mix of image files, folders (searched recursively for images and videos), glob
 patterns (``'frames/*.jpg'``, ``'**'`` recursive) and video files (read with OpenCV).
 
@@ -47,7 +48,7 @@ from md4all.data.transforms import resize_image
 from md4all.export import (
     CONDITIONS,
     DEFAULT_SIZE,
-    TORCHSCRIPT_SUFFIXES,
+    EXPORTED_SUFFIXES,
     DeployedDepthNet,
     ExportError,
     check_input_size,
@@ -233,7 +234,8 @@ def resolve_device(device: str) -> torch.device:
 def load_predictor(model: str | Path, device: str = "auto", condition: str | None = None,
                    input_size: Sequence[int] | None = None,
                    threads: int | None = None) -> Predictor:
-    """A :class:`Predictor` from a checkpoint/run folder or an exported ``.onnx``/``.pt`` file.
+    """A :class:`Predictor` from a checkpoint or run folder, or an exported ``.onnx``, ``.pt`` or
+    ``.pt2`` file.
 
     Args:
         condition: ``day``/``night`` for a daytime-normalised model (checkpoints choose the
@@ -244,7 +246,7 @@ def load_predictor(model: str | Path, device: str = "auto", condition: str | Non
     path = Path(model)
     torch_device = resolve_device(device)
     suffix = path.suffix.lower()
-    if path.is_file() and (suffix == ".onnx" or suffix in TORCHSCRIPT_SUFFIXES):
+    if path.is_file() and suffix in EXPORTED_SUFFIXES:
         runner = load_exported(path, str(torch_device), threads)
         info = runner.info
         if condition is not None and info.condition is None:
@@ -255,14 +257,14 @@ def load_predictor(model: str | Path, device: str = "auto", condition: str | Non
                                f"with --condition {condition}")
         size = tuple(info.input_size)
         if input_size is not None and tuple(check_input_size(input_size)) != size:
-            if suffix == ".onnx":
+            if info.format in ("onnx", "aoti"):
                 raise PredictError(f"{path} takes {size[0]}x{size[1]} (HxW) inputs: export it "
                                    "again with --height/--width")
             size = check_input_size(input_size)
         what = f"{path.name} ({info.format}, {info.normalization}"
         what += f" for {info.condition})" if info.condition else ")"
         return Predictor(runner, size, info.min_depth, info.max_depth, torch_device, what)
-    if suffix in (".onnx", *TORCHSCRIPT_SUFFIXES) and not path.exists():
+    if suffix in EXPORTED_SUFFIXES and not path.exists():
         raise FileNotFoundError(f"exported model not found: {path}")
     depth_net = load_depth_net(path)
     deployed = DeployedDepthNet(depth_net, condition).to(torch_device)
@@ -451,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.predict",
         description="Predict metric depth for images, folders, glob patterns and videos.")
-    parser.add_argument("model", help="checkpoint (.ckpt), run folder, or exported .onnx / .pt")
+    parser.add_argument("model", help="checkpoint (.ckpt), run folder, or exported .onnx / .pt / .pt2")
     parser.add_argument("inputs", nargs="+", help="image files, folders, glob patterns, videos")
     parser.add_argument("--out", required=True, type=Path, help="output folder")
     parser.add_argument("--batch-size", type=int, default=8)

@@ -14,6 +14,7 @@ import torch
 from torch import Tensor, nn
 
 from md4all.models.weights import load_matching, load_state_dict_source
+from md4all.ops import StemMaxPool
 
 STANDARD_WIDTHS = (64, 64, 128, 256, 512)
 _DEPTHS: dict[int, tuple[str, tuple[int, int, int, int]]] = {
@@ -98,7 +99,7 @@ class ResNet(nn.Module):
         self.conv1 = nn.Conv2d(in_channels, stem, 7, stride=2, padding=3, bias=False)
         self.bn1 = nn.BatchNorm2d(stem)
         self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, stride=2, padding=1)
+        self.maxpool = StemMaxPool()  # nn.MaxPool2d(3, 2, 1), faster on the CPU (md4all.ops)
         in_ch = stem
         for index, (planes, count) in enumerate(
             zip(stage_widths[1:], blocks_per_stage, strict=True)
