@@ -11,7 +11,7 @@ STAMP_NOW := $(shell date +%Y-%m-%d_%H-%M-%S)
 DEMO_DIR ?= outputs/demo/$(STAMP_NOW)
 PYTEST_ARGS ?=
 
-.PHONY: help install demo bench-synthetic test test-slow lint bench clean-venv
+.PHONY: help install demo bench-synthetic test test-slow lint bench bench-gpu clean-venv
 
 help: ## Show this help.
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z0-9_-]+:.*## / {printf "  \033[36m%-12s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -54,6 +54,10 @@ lint: install ## Lint with ruff.
 
 bench: install ## Training-step and inference benchmark at 576x320 (python -m md4all.bench).
 	$(PY) -m md4all.bench
+
+bench-gpu: install ## GPU bench (576x320, batch 16, bf16-mixed): step time, samples/s, GPU utilisation; + the gpu tests.
+	$(PY) -m md4all.bench --device cuda --batch 16 --precision bf16-mixed
+	$(PY) -m pytest -q -m gpu $(PYTEST_ARGS)
 
 clean-venv: ## Remove .venv/ (data and outputs are kept).
 	rm -rf $(VENV)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 from md4all.bench import count_flops, run
 
 
@@ -34,3 +36,54 @@ def test_data_pipeline_rate(tiny_world) -> None:  # type: ignore[no-untyped-def]
          f"paths.data_dir={tiny_world.parents[1]}", "dataset.datamodule.num_workers=0",
          "dataset.datamodule.batch_size=2"], batches=3)
     assert rate > 0 and "synthetic" in what and "batch 2" in what
+
+
+def test_accelerator_table_runs_bf16_mixed_on_the_cpu() -> None:
+    from md4all.bench import accelerator_table
+
+    table = accelerator_table("cpu", "bf16-mixed", 64, 128, 2, repeats=1,
+                              overrides=["model=small"])
+    rows = [line.split("|") for line in table.splitlines() if line.startswith("| training step")
+            or line.startswith("| depth inference")]
+    assert len(rows) == 2 and "bf16-mixed" in table
+    for row in rows:
+        assert float(row[2].split()[0]) > 0 and float(row[3]) > 0  # ms, samples/s
+        assert row[4].strip() == "-"  # no GPU utilisation on the CPU
+
+
+def test_utilization_sampler_averages_its_samples() -> None:
+    import time
+
+    from md4all.bench import UtilizationSampler
+
+    values = iter([10.0, None, 30.0] + [20.0] * 1000)
+    with UtilizationSampler(lambda: next(values), interval=0.001) as sampler:
+        time.sleep(0.05)
+    assert sampler.samples[:2] == [10.0, 30.0] and sampler.mean is not None
+    assert 10.0 <= sampler.mean <= 30.0
+    with UtilizationSampler(None) as silent:
+        pass
+    assert silent.mean is None
+
+
+def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import torch
+
+    from md4all.bench import main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(SystemExit, match="no CUDA device"):
+        main(["--device", "cuda", "--batch", "2", "--height", "64", "--width", "128"])
+
+
+@pytest.mark.gpu
+def test_accelerator_table_on_a_gpu() -> None:
+    import torch
+
+    from md4all.bench import accelerator_table
+
+    if not torch.cuda.is_available():
+        pytest.skip("needs a CUDA device")
+    table = accelerator_table("cuda", "bf16-mixed", 64, 128, 2, repeats=3,
+                              overrides=["model=small"])
+    assert "GiB" in table and "training step" in table

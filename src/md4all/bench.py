@@ -4,6 +4,8 @@ Prints, for the baseline (ResNet-18 depth + pose, Monodepth2 losses + velocity) 
 seconds per training step (forward + backward + optimiser), depth-net inference latency, the
 FLOPs of each (convolutions and matmuls, counted by ``torch.utils.flop_counter``) and the
 achieved fraction of a large-matmul GFLOP/s peak measured in the same run, and samples/s.
+``--device cuda --batch 16 --precision bf16-mixed`` (``make bench-gpu``) measures the training
+step and inference on a GPU instead: step time, samples/s, GPU utilisation and peak memory.
 ``--data-pipeline`` adds the samples/s of a dataset config's training DataLoader (reading,
 resizing, mixing, augmenting, collating with its workers), to compare with the step's: the
 model is never starved while the pipeline delivers more.
@@ -17,9 +19,13 @@ GFLOP/s over the mean of the two peaks around it, and the table reports medians 
 from __future__ import annotations
 
 import argparse
+import shutil
 import statistics
+import subprocess
+import threading
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from pathlib import Path
 
 import torch
@@ -199,6 +205,137 @@ def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout:
     return rows
 
 
+PRECISIONS = ("32-true", "bf16-mixed")
+
+
+def gpu_utilization_reader(device: torch.device) -> Callable[[], float | None] | None:
+    """A function returning the GPU's current utilisation in % (NVML through
+    ``torch.cuda.utilization``, else ``nvidia-smi``), or None where neither is available."""
+    if device.type != "cuda":
+        return None
+    index = device.index if device.index is not None else torch.cuda.current_device()
+    try:
+        torch.cuda.utilization(index)
+        return lambda: float(torch.cuda.utilization(index))
+    except Exception:  # noqa: BLE001 - pynvml missing or NVML not usable
+        pass
+    smi = shutil.which("nvidia-smi")
+    if smi is None:
+        return None
+
+    def query() -> float | None:
+        done = subprocess.run([smi, "--query-gpu=utilization.gpu", "--format=csv,noheader,"
+                               "nounits", "-i", str(index)], capture_output=True, text=True)
+        try:
+            return float(done.stdout.strip().splitlines()[0])
+        except (ValueError, IndexError):
+            return None
+    return query
+
+
+class UtilizationSampler:
+    """Samples ``read()`` every ``interval`` seconds in a thread while in the ``with`` block;
+    ``mean`` is the average of the samples (None without any)."""
+
+    def __init__(self, read: Callable[[], float | None] | None, interval: float = 0.05) -> None:
+        self.read, self.interval = read, interval
+        self.samples: list[float] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            value = self.read() if self.read else None
+            if value is not None:
+                self.samples.append(value)
+            self._stop.wait(self.interval)
+
+    def __enter__(self) -> UtilizationSampler:
+        if self.read is not None:
+            self._thread = threading.Thread(target=self._loop, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    @property
+    def mean(self) -> float | None:
+        return statistics.mean(self.samples) if self.samples else None
+
+
+def accelerator_table(device: str, precision: str, height: int, width: int, batch: int,
+                      repeats: int, overrides: list[str]) -> str:
+    """Training step and depth inference on ``device`` at ``precision`` (``bf16-mixed``:
+    ``torch.autocast`` to bfloat16, as Lightning's ``precision=bf16-mixed``); a Markdown table of
+    step time, samples/s, GPU utilisation (mean of samples taken while timing) and peak memory.
+    """
+    from lightning.fabric.utilities.apply_func import move_data_to_device
+
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    target = torch.device(device)
+    if target.type == "cuda" and not torch.cuda.is_available():
+        raise SystemExit(f"md4all.bench: --device {device} but no CUDA device is available")
+    cfg = train_config(overrides)
+    torch.manual_seed(0)
+    module = build_module(cfg.model, cfg.method).to(target)
+    data = move_data_to_device(synthetic_batch(batch, height, width), target)
+    optimizer = module.configure_optimizers()
+    optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
+
+    def autocast() -> object:
+        return (torch.autocast(target.type, dtype=torch.bfloat16)
+                if precision == "bf16-mixed" else nullcontext())
+
+    def sync() -> None:
+        if target.type == "cuda":
+            torch.cuda.synchronize(target)
+
+    def train_step() -> None:
+        optimizer.zero_grad(set_to_none=True)
+        with autocast():
+            loss = module.training_losses(data)["loss"]
+        loss.backward()
+        optimizer.step()
+        sync()
+
+    image, conditions = data[keys.IMAGE_INPUT], data[keys.CONDITION]
+
+    @torch.inference_mode()
+    def infer() -> None:
+        with autocast():
+            module.depth_net(image, conditions)
+        sync()
+
+    read = gpu_utilization_reader(target)
+    lines = [f"md4all.bench on {_device_name(target)}: {width}x{height}, batch {batch}, "
+             f"{precision}; medians over {repeats} calls", "",
+             "| what | time | samples/s | GPU utilisation | peak memory |",
+             "|---|---:|---:|---:|---:|"]
+    for name, fn, training in (("training step", train_step, True),
+                               ("depth inference", infer, False)):
+        module.train(training)
+        for _ in range(3):
+            fn()
+        if target.type == "cuda":
+            torch.cuda.reset_peak_memory_stats(target)
+        with UtilizationSampler(read) as util:
+            seconds = median_seconds(fn, repeats, warmup=0)
+        util_text = "-" if util.mean is None else f"{util.mean:.0f} %"
+        memory = (f"{torch.cuda.max_memory_allocated(target) / 2**30:.1f} GiB"
+                  if target.type == "cuda" else "-")
+        lines.append(f"| {name} | {seconds * 1e3:.1f} ms | {batch / seconds:.1f} | {util_text} | "
+                     f"{memory} |")
+    return "\n".join(lines)
+
+
+def _device_name(device: torch.device) -> str:
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+
+
 def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
         layouts: tuple[str, ...] = ("NCHW", "channels_last")) -> str:
     """Measure every row for each memory layout, side by side; returns a Markdown table.
@@ -248,6 +385,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--width", type=int, default=576)
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--device", default="cpu",
+                        help="cpu (default: fractions of the matmul peak, both layouts, exported "
+                             "models) or cuda[:N] (step time, samples/s, GPU utilisation)")
+    parser.add_argument("--precision", choices=PRECISIONS, default="32-true",
+                        help="with --device cuda: 32-true or bf16-mixed (autocast)")
     parser.add_argument("--layout", choices=("NCHW", "channels_last"), action="append",
                         help="memory layout(s) to measure (default: both, side by side)")
     parser.add_argument("--data-pipeline", nargs="*", metavar="OVERRIDE", default=None,
@@ -258,8 +400,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
     args = parser.parse_args(argv)
     layouts = tuple(args.layout) if args.layout else ("NCHW", "channels_last")
-    print(run(args.height, args.width, args.batch, args.repeats, args.overrides, layouts))
-    if not args.no_exported:
+    if args.device != "cpu":
+        print(accelerator_table(args.device, args.precision, args.height, args.width, args.batch,
+                                args.repeats, args.overrides))
+    else:
+        if args.precision != "32-true":
+            parser.error("--precision applies to --device cuda; the CPU bench is fp32")
+        print(run(args.height, args.width, args.batch, args.repeats, args.overrides, layouts))
+    if not args.no_exported and args.device == "cpu":
         print("\n" + exported_table(args.height, args.width, args.batch, args.repeats,
                                     args.overrides))
     if args.data_pipeline is not None:
