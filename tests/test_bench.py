@@ -10,7 +10,8 @@ from md4all.bench import count_flops, run
 
 
 def test_bench_table_on_a_tiny_input() -> None:
-    table = run(64, 128, 1, repeats=1, overrides=["model=small"])
+    table = run(64, 128, 1, repeats=1, overrides=["model=small"],
+                layouts=("NCHW", "channels_last"))
     rows = [line for line in table.splitlines() if line.startswith("| training step") or
             line.startswith("| depth inference")]
     assert len(rows) == 4  # both rows for NCHW and channels_last

@@ -228,3 +228,4 @@ def test_compiled_networks_train_with_unchanged_keys(tiny_world: Path, tmp_path:
                          "trainer.compile=true"))
     assert trainer.global_step == 1
     assert not any("_orig_mod" in key for key in trainer.lightning_module.state_dict())
+    assert trainer.lightning_module.loss.compiled  # the photometric loss on compiled kernels

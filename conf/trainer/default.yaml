@@ -21,7 +21,7 @@ use_distributed_sampler: false
 # md4all's own keys (taken out before lightning.Trainer is built, md4all.train.make_trainer):
 skip_nonfinite: false      # NaN/Inf loss: false stops the run naming step and samples; true skips the batch (counted)
 channels_last: false       # networks and image batches channels_last (faster convolutions on CPUs)
-compile: false             # torch.compile the trained networks in place (state-dict keys unchanged)
+compile: false             # torch.compile the trained networks in place (state-dict keys unchanged) and the photometric loss kernels
 # Checkpoints are written atomically (temporary file + rename: a kill during a save never leaves
 # a corrupt last.ckpt) and loaded with torch.load(weights_only=True) (md4all.checkpoint_io).
 plugins:

@@ -174,8 +174,14 @@ def synthetic_batch(batch: int, height: int, width: int) -> dict:
     }
 
 
-def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout: str) -> list[str]:
-    """Training-step and inference rows of one memory layout."""
+LAYOUTS = ("NCHW", "channels_last", "channels_last+compile")
+
+
+def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout: str,
+          compile_module: bool = False) -> list[str]:
+    """Training-step and inference rows of one memory layout (``compile_module``: after the
+    FLOPs are counted, :meth:`compile_for_training`, as ``trainer.compile=true``; the first
+    calls, which compile, are warm-up)."""
     optimizer = module.configure_optimizers()
     optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
 
@@ -191,16 +197,23 @@ def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout:
     def infer() -> None:
         depth_net(image, conditions)
 
+    flops = {}
+    for name, fn, training in (("training step", train_step, True),
+                               ("depth inference", infer, False)):
+        module.train(training)
+        flops[name] = count_flops(fn)
+    if compile_module:
+        module.compile_for_training()
     rows = []
     for name, fn, training in (("training step", train_step, True),
                                ("depth inference", infer, False)):
         module.train(training)
-        flops = count_flops(fn)
-        timed = side_by_side({name: fn}, repeats)[name]
+        timed = side_by_side({name: fn}, repeats, warmup=3 if compile_module else 2)[name]
+        flops_ = flops[name]
         seconds = timed["seconds"]
-        fraction = fraction_of_peak(flops, timed["pairs"])
+        fraction = fraction_of_peak(flops_, timed["pairs"])
         rows.append(f"| {name} | {layout} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
-                    f"{flops / 1e9:.2f} | {flops / seconds / 1e9:.1f} | {timed['peak']:.0f} | "
+                    f"{flops_ / 1e9:.2f} | {flops_ / seconds / 1e9:.1f} | {timed['peak']:.0f} | "
                     f"{100 * fraction:.0f} % |")
     return rows
 
@@ -337,24 +350,26 @@ def _device_name(device: torch.device) -> str:
 
 
 def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
-        layouts: tuple[str, ...] = ("NCHW", "channels_last")) -> str:
+        layouts: tuple[str, ...] = LAYOUTS) -> str:
     """Measure every row for each memory layout, side by side; returns a Markdown table.
 
     ``channels_last`` is what ``trainer.channels_last=true`` trains with (the networks and the
-    image batches converted, :func:`md4all.methods.self_supervised.channels_last_batch`).
+    image batches converted, :func:`md4all.methods.self_supervised.channels_last_batch`);
+    ``channels_last+compile`` adds ``trainer.compile=true`` (compiles for ~1 min on 2 cores the
+    first time; Inductor caches it).
     """
     cfg = train_config(overrides)
     rows = []
     for layout in layouts:
-        if layout not in ("NCHW", "channels_last"):
-            raise ValueError(f"layout must be NCHW or channels_last, got {layout!r}")
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         torch.manual_seed(0)
         module = build_module(cfg.model, cfg.method)
         data = synthetic_batch(batch, height, width)
-        if layout == "channels_last":
+        if layout.startswith("channels_last"):
             module = module.to(memory_format=torch.channels_last)
             data = channels_last_batch(data)
-        rows += _rows(module, data, batch, repeats, layout)
+        rows += _rows(module, data, batch, repeats, layout, layout.endswith("+compile"))
     header = [
         f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads; "
         "medians over the calls; each call's fraction is against the 2048² matmul GFLOP/s "
@@ -390,8 +405,8 @@ def main(argv: list[str] | None = None) -> None:
                              "models) or cuda[:N] (step time, samples/s, GPU utilisation)")
     parser.add_argument("--precision", choices=PRECISIONS, default="32-true",
                         help="with --device cuda: 32-true or bf16-mixed (autocast)")
-    parser.add_argument("--layout", choices=("NCHW", "channels_last"), action="append",
-                        help="memory layout(s) to measure (default: both, side by side)")
+    parser.add_argument("--layout", choices=LAYOUTS, action="append",
+                        help="memory layout(s) to measure (default: all, side by side)")
     parser.add_argument("--data-pipeline", nargs="*", metavar="OVERRIDE", default=None,
                         help="also time the training DataLoader of these overrides "
                              "(default dataset=synthetic)")
@@ -399,7 +414,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="skip the exported-model latency (needs the export extra)")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
     args = parser.parse_args(argv)
-    layouts = tuple(args.layout) if args.layout else ("NCHW", "channels_last")
+    layouts = tuple(args.layout) if args.layout else LAYOUTS
     if args.device != "cpu":
         print(accelerator_table(args.device, args.precision, args.height, args.width, args.batch,
                                 args.repeats, args.overrides))

@@ -78,8 +78,7 @@ def train(cfg: DictConfig) -> L.Trainer:
     module.skip_nonfinite = bool(own.get("skip_nonfinite", False))
     module.channels_last = bool(own.get("channels_last", False))
     if own.get("compile"):
-        for net in module.networks().values():
-            net.compile()  # in place: the state-dict keys stay the same
+        module.compile_for_training()
     trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     if cfg.get("test_after_fit"):
         trainer.test(module, datamodule=datamodule, ckpt_path="best")

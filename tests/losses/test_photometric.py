@@ -167,6 +167,62 @@ class TestPhotometricError:
         assert torch.autograd.gradcheck(lambda p: photometric_error(p, target), (pred,))
 
 
+class TestCompiledPhotometricError:
+    """``compiled=True`` (Inductor kernels, hand-written backward) equals the eager path."""
+
+    @staticmethod
+    def pair(dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+        gen = torch.Generator().manual_seed(5)
+        y = torch.rand(2, 3, 12, 20, dtype=dtype, generator=gen)
+        x = 0.6 * y + 0.4 * torch.rand(2, 3, 12, 20, dtype=dtype, generator=gen)
+        x[0, :, :4, :5] = y[0, :, :4, :5]  # identical patches: SSIM on its clamp, |x-y| = 0
+        return x, y
+
+    @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+    def test_values_and_gradient_equal_the_eager_path(self, dtype: torch.dtype) -> None:
+        x, y = self.pair(dtype)
+        key = key_statistics(y)
+        weights = torch.randn(2, 1, 12, 20, dtype=dtype, generator=torch.Generator().manual_seed(6))
+        grads, values = [], []
+        for compiled in (False, True):
+            pred = x.clone().requires_grad_()
+            error = photometric_error(pred, key, 0.85, compiled=compiled)
+            (error * weights).sum().backward()
+            values.append(error.detach())
+            grads.append(pred.grad)
+        tol = {"rtol": 1e-10, "atol": 1e-12} if dtype == torch.float64 else {}
+        torch.testing.assert_close(values[1], values[0], **tol)
+        torch.testing.assert_close(grads[1], grads[0], **tol)
+        assert values[1].shape == (2, 1, 12, 20)
+
+    def test_a_wrong_shape_is_refused(self) -> None:
+        x, y = self.pair(torch.float32)
+        with pytest.raises(ValueError, match="key's shape"):
+            photometric_error(x[:, :, :6], key_statistics(y), compiled=True)
+
+    def test_the_training_loss_uses_it_when_compiled(self, monkeypatch: pytest.MonkeyPatch
+                                                     ) -> None:
+        from md4all.losses import photometric
+        from md4all.losses.self_supervised import SelfSupervisedLoss
+
+        calls = []
+        original = photometric._PhotometricToKey.apply
+        monkeypatch.setattr(photometric._PhotometricToKey, "apply",
+                            lambda *args: calls.append(1) or original(*args))
+        x, y = self.pair(torch.float32)
+        images = {0: y, -1: x, 1: x.flip(-1)}
+        K = torch.eye(4).repeat(2, 1, 1)
+        K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2] = 16.0, 16.0, 10.0, 6.0
+        poses = {fid: torch.eye(4).repeat(2, 1, 1) for fid in (-1, 1)}
+        disps = [torch.full((2, 1, 12 // 2**s, 20 // 2**s), 0.1) for s in range(2)]
+        terms = {}
+        for compiled in (False, True):
+            loss = SelfSupervisedLoss(velocity_weight=0.0, compiled=compiled)
+            terms[compiled] = loss(images, disps, poses, K, torch.linalg.inv(K))["loss"]
+        assert len(calls) == 2 * 2 + 2  # 2 refs x 2 scales warped + 2 identity errors
+        torch.testing.assert_close(terms[True], terms[False])
+
+
 class TestMinReprojection:
     def test_min_and_index(self) -> None:
         a = torch.tensor([[[[1.0, 5.0], [3.0, 2.0]]]])

@@ -9,10 +9,17 @@ Every training step compares one key image with many others (each reference fram
 every scale, and unwarped), so the key's window statistics are computed once
 (:func:`key_statistics`) and the comparison runs through an autograd function with a
 hand-written backward pass (:class:`_SSIMToKey`): same values, a fraction of the work.
+With ``compiled=True`` (what ``trainer.compile=true`` turns on) :func:`photometric_error`
+against a key goes one step further (:class:`_PhotometricToKey`): SSIM and L1 in one function
+whose element-wise stages run as ``torch.compile``-d (Inductor) loops, recomputing instead of
+storing the intermediate maps: ~2x less time per comparison on the CPU, the same values up to
+float rounding (tested in float64).
 """
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import torch
@@ -64,6 +71,33 @@ def _ssim_reference(x: Tensor, y: Tensor, c1: float, c2: float) -> Tensor:
     return torch.clamp((1 - numerator / denominator) / 2, 0, 1)
 
 
+def _window_terms(mu_x: Tensor, m_xx: Tensor, m_xy: Tensor, mu_y: Tensor, mean_sq: Tensor,
+                  var: Tensor, c1: float, c2: float) -> tuple[Tensor, ...]:
+    """SSIM's factors from the box means of ``x`` (``mu_x``, ``m_xx``, ``m_xy``) and the key's
+    statistics: ``(a1, a2, b1, b2, s, raw)`` with ``s = a1 a2 / (b1 b2)``, ``raw = (1 - s) / 2``.
+    """
+    mu_xy = mu_x * mu_y
+    sq_x = mu_x * mu_x
+    a1 = 2 * mu_xy + c1
+    a2 = 2 * (m_xy - mu_xy) + c2
+    # Summed in this order, x == y gives A1 == B1 and A2 == B2 exactly (distance 0).
+    b1 = (sq_x + mean_sq) + c1
+    b2 = ((m_xx - sq_x) + var) + c2
+    s = a1 * a2 / (b1 * b2)
+    return a1, a2, b1, b2, s, (1 - s) / 2
+
+
+def _window_grads(g_s: Tensor, mu_x: Tensor, mu_y: Tensor, a1: Tensor, a2: Tensor, b1: Tensor,
+                  b2: Tensor, s: Tensor) -> Tensor:
+    """Gradients of the three box-mean maps ``(mu_x, m_xx, m_xy)`` from the gradient ``g_s`` of
+    ``s``, concatenated ``[B,3C,H,W]`` for one adjoint box mean."""
+    q = g_s / (b1 * b2)
+    g_a1, g_a2 = q * a2, q * a1
+    g_b1, g_b2 = -g_s * s / b1, -g_s * s / b2
+    g_mu_x = 2 * mu_y * (g_a1 - g_a2) + 2 * mu_x * (g_b1 - g_b2)
+    return torch.cat([g_mu_x, g_b2, 2 * g_a2], dim=1)
+
+
 class _SSIMToKey(torch.autograd.Function):
     """SSIM distance of ``x`` to a fixed key, with its gradient for ``x`` written out.
 
@@ -77,32 +111,78 @@ class _SSIMToKey(torch.autograd.Function):
     def forward(ctx: Any, x: Tensor, key: KeyStatistics) -> Tensor:
         y, mu_y = key.image, key.mean
         mu_x, m_xx, m_xy = box_mean(torch.cat([x, x * x, x * y], dim=1)).chunk(3, dim=1)
-        mu_xy = mu_x * mu_y
-        sq_x = mu_x * mu_x
-        a1 = 2 * mu_xy + key.c1
-        a2 = 2 * (m_xy - mu_xy) + key.c2
-        # Summed in this order, x == y gives A1 == B1 and A2 == B2 exactly (distance 0).
-        b1 = (sq_x + key.mean_sq) + key.c1
-        b2 = ((m_xx - sq_x) + key.var) + key.c2
-        denominator = b1 * b2
-        s = a1 * a2 / denominator
-        raw = (1 - s) / 2
-        ctx.save_for_backward(x, y, mu_x, mu_y, a1, a2, b1, b2, denominator, s, raw)
+        a1, a2, b1, b2, s, raw = _window_terms(mu_x, m_xx, m_xy, mu_y, key.mean_sq, key.var,
+                                               key.c1, key.c2)
+        ctx.save_for_backward(x, y, mu_x, mu_y, a1, a2, b1, b2, s, raw)
         return raw.clamp(0, 1)
 
     @staticmethod
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, None]:
-        x, y, mu_x, mu_y, a1, a2, b1, b2, denominator, s, raw = ctx.saved_tensors
+        x, y, mu_x, mu_y, a1, a2, b1, b2, s, raw = ctx.saved_tensors
         # clamp passes the gradient where min <= raw <= max, as torch.clamp does.
         g_s = grad * ((raw >= 0) & (raw <= 1)) * -0.5
-        q = g_s / denominator
-        g_a1, g_a2 = q * a2, q * a1
-        g_b1, g_b2 = -g_s * s / b1, -g_s * s / b2
-        g_mu_x = 2 * mu_y * (g_a1 - g_a2) + 2 * mu_x * (g_b1 - g_b2)
         back_mu, back_xx, back_xy = box_mean_adjoint(
-            torch.cat([g_mu_x, g_b2, 2 * g_a2], dim=1)
-        ).chunk(3, dim=1)
+            _window_grads(g_s, mu_x, mu_y, a1, a2, b1, b2, s)).chunk(3, dim=1)
         return back_mu + 2 * x * back_xx + y * back_xy, None
+
+
+def _photometric_forward(x: Tensor, y: Tensor, mu_y: Tensor, mean_sq: Tensor, var: Tensor,
+                         alpha: float, c1: float, c2: float) -> tuple[Tensor, ...]:
+    """``alpha * mean_c(SSIM distance) + (1 - alpha) * mean_c|x - y|`` ``[B,1,H,W]`` and the box
+    means ``mu_x, m_xx, m_xy`` ``[B,C,H,W]`` the backward needs."""
+    mu_x, m_xx, m_xy = box_mean(torch.cat([x, x * x, x * y], dim=1)).chunk(3, dim=1)
+    raw = _window_terms(mu_x, m_xx, m_xy, mu_y, mean_sq, var, c1, c2)[-1]
+    ssim_term = raw.clamp(0, 1).mean(dim=1, keepdim=True)
+    l1 = (x - y).abs().mean(dim=1, keepdim=True)
+    return alpha * ssim_term + (1 - alpha) * l1, mu_x, m_xx, m_xy
+
+
+def _photometric_backward_pointwise(grad: Tensor, x: Tensor, y: Tensor, mu_y: Tensor,
+                                    mean_sq: Tensor, var: Tensor, mu_x: Tensor, m_xx: Tensor,
+                                    m_xy: Tensor, alpha: float, c1: float, c2: float
+                                    ) -> tuple[Tensor, Tensor]:
+    """From ``grad`` ``[B,1,H,W]``: the box-mean maps' gradients ``[B,3C,H,W]`` (SSIM part) and
+    the L1 part's gradient for ``x`` ``[B,C,H,W]``."""
+    channels = x.shape[1]
+    a1, a2, b1, b2, s, raw = _window_terms(mu_x, m_xx, m_xy, mu_y, mean_sq, var, c1, c2)
+    g_s = grad * ((raw >= 0) & (raw <= 1)) * (-0.5 * alpha / channels)
+    g_l1 = grad * torch.sign(x - y) * ((1 - alpha) / channels)
+    return _window_grads(g_s, mu_x, mu_y, a1, a2, b1, b2, s), g_l1
+
+
+def _photometric_backward_combine(back: Tensor, x: Tensor, y: Tensor, g_l1: Tensor) -> Tensor:
+    """The gradient for ``x`` from the adjoint box means ``back`` ``[B,3C,H,W]`` and ``g_l1``."""
+    back_mu, back_xx, back_xy = back.chunk(3, dim=1)
+    return back_mu + 2 * x * back_xx + y * back_xy + g_l1
+
+
+@functools.cache
+def _compiled(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``torch.compile(fn)``, made once per function (Inductor compiles per input shape)."""
+    return torch.compile(fn, fullgraph=True)
+
+
+class _PhotometricToKey(torch.autograd.Function):
+    """:func:`photometric_error` of ``x`` to a fixed key on compiled kernels, with its gradient
+    for ``x`` written out (the SSIM part as in :class:`_SSIMToKey`, the L1 part
+    ``sign(x - y)``). The adjoint box mean stays eager: PyTorch's slices beat Inductor's
+    stencil loop there."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, key: KeyStatistics, alpha: float) -> Tensor:
+        error, mu_x, m_xx, m_xy = _compiled(_photometric_forward)(
+            x, key.image, key.mean, key.mean_sq, key.var, alpha, key.c1, key.c2)
+        ctx.save_for_backward(x, key.image, key.mean, key.mean_sq, key.var, mu_x, m_xx, m_xy)
+        ctx.constants = (alpha, key.c1, key.c2)
+        return error
+
+    @staticmethod
+    def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, None, None]:
+        x, y, *rest = ctx.saved_tensors
+        window_grads, g_l1 = _compiled(_photometric_backward_pointwise)(
+            grad.contiguous(), x, y, *rest, *ctx.constants)
+        back = box_mean_adjoint(window_grads)
+        return _compiled(_photometric_backward_combine)(back, x, y, g_l1), None, None
 
 
 def ssim(x: Tensor, y: Tensor | KeyStatistics, c1: float = C1, c2: float = C2) -> Tensor:
@@ -131,7 +211,8 @@ def ssim(x: Tensor, y: Tensor | KeyStatistics, c1: float = C1, c2: float = C2) -
     return _SSIMToKey.apply(x, key_statistics(y, c1, c2))
 
 
-def photometric_error(pred: Tensor, target: Tensor | KeyStatistics, alpha: float = 0.85) -> Tensor:
+def photometric_error(pred: Tensor, target: Tensor | KeyStatistics, alpha: float = 0.85,
+                      compiled: bool = False) -> Tensor:
     """Per-pixel error ``alpha * mean_c(ssim) + (1 - alpha) * mean_c(|pred - target|)``.
 
     Args:
@@ -139,11 +220,19 @@ def photometric_error(pred: Tensor, target: Tensor | KeyStatistics, alpha: float
         target: ``[B,C,H,W]`` key image, or its :class:`KeyStatistics` when it is compared
             with many images.
         alpha: weight of the SSIM term (0.85 in the authors' code).
+        compiled: against :class:`KeyStatistics`, compute on ``torch.compile``-d kernels
+            (:class:`_PhotometricToKey`; needs a C++ compiler, the first call per shape
+            compiles for a few seconds).
 
     Returns:
         ``[B,1,H,W]`` error map.
     """
     image = target.image if isinstance(target, KeyStatistics) else target
+    if compiled and isinstance(target, KeyStatistics):
+        if pred.dim() != 4 or pred.shape != image.shape:
+            raise ValueError(f"photometric_error needs pred of the key's shape "
+                             f"{list(image.shape)}, got {list(pred.shape)}")
+        return _PhotometricToKey.apply(pred, target, float(alpha))
     l1 = (pred - image).abs().mean(dim=1, keepdim=True)
     ssim_term = ssim(pred, target).mean(dim=1, keepdim=True)
     return alpha * ssim_term + (1 - alpha) * l1

@@ -50,6 +50,9 @@ class SelfSupervisedLoss(nn.Module):
             authors' code does, although every scale is at full resolution, spec Q11).
         upsample_mode: ``F.interpolate`` mode that brings every scale to the input size.
         padding_mode: ``grid_sample`` padding of the warp.
+        compiled: run the photometric error's element-wise stages as ``torch.compile``-d
+            kernels (:func:`md4all.losses.photometric.photometric_error`; set by
+            ``trainer.compile=true``). Same values up to float rounding.
     """
 
     def __init__(
@@ -63,6 +66,7 @@ class SelfSupervisedLoss(nn.Module):
         smoothness_scale_weighting: bool = True,
         upsample_mode: str = "nearest",
         padding_mode: str = "zeros",
+        compiled: bool = False,
     ) -> None:
         super().__init__()
         weights = {
@@ -92,6 +96,7 @@ class SelfSupervisedLoss(nn.Module):
         self.smoothness_scale_weighting = smoothness_scale_weighting
         self.upsample_mode = upsample_mode
         self.padding_mode = padding_mode
+        self.compiled = compiled
 
     def forward(
         self,
@@ -175,7 +180,8 @@ class SelfSupervisedLoss(nn.Module):
     def _identity_errors(self, images: dict[int, Tensor], refs: list[int],
                          key: KeyStatistics) -> list[Tensor]:
         """Errors of the unwarped references, shared by all scales, ``[B,1,H,W]`` each."""
-        return [photometric_error(images[fid], key, self.ssim_weight) for fid in refs]
+        return [photometric_error(images[fid], key, self.ssim_weight, self.compiled)
+                for fid in refs]
 
     def _photometric(
         self,
@@ -198,7 +204,8 @@ class SelfSupervisedLoss(nn.Module):
             errors = []
             for i, fid in enumerate(refs):
                 warped = warp_image(images[fid], depth, poses[fid], K, inv_K, self.padding_mode)
-                errors.append(photometric_error(warped, key_stats, self.ssim_weight))
+                errors.append(photometric_error(warped, key_stats, self.ssim_weight,
+                                                self.compiled))
                 if self.automask:
                     noisy = identity[i]
                     if self.identity_tiebreak:

@@ -143,6 +143,15 @@ class DepthMethod(L.LightningModule):
     #: channels_last memory format (faster oneDNN convolutions on CPUs; same values).
     channels_last: bool = False
 
+    def compile_for_training(self) -> None:
+        """``trainer.compile=true``: ``torch.compile`` the trained networks in place (the
+        state-dict keys stay the same) and run the photometric losses on compiled kernels."""
+        for net in self.networks().values():
+            net.compile()
+        for module in self.modules():
+            if isinstance(module, SelfSupervisedLoss):
+                module.compiled = True
+
     def apply_memory_format(self) -> None:
         """Convert the networks to channels_last when :attr:`channels_last` is set."""
         if self.channels_last:
