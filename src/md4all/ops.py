@@ -8,11 +8,20 @@ loss. The functions here compute exactly the same values; only their gradients a
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+
+
+@functools.cache
+def compiled(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``torch.compile(fn, fullgraph=True)``, made once per function (Inductor compiles once
+    per input shape): the loss terms' kernels under ``trainer.compile=true``."""
+    return torch.compile(fn, fullgraph=True)
 
 
 def fold_reflection(grad_padded: Tensor) -> Tensor:

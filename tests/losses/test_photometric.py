@@ -202,6 +202,8 @@ class TestCompiledPhotometricError:
 
     def test_the_training_loss_uses_it_when_compiled(self, monkeypatch: pytest.MonkeyPatch
                                                      ) -> None:
+        """The whole loss (photometric, compiled warp grids, compiled smoothness) and its
+        gradients for disparities and poses equal the eager loss's."""
         from md4all.losses import photometric
         from md4all.losses.self_supervised import SelfSupervisedLoss
 
@@ -209,18 +211,27 @@ class TestCompiledPhotometricError:
         original = photometric._PhotometricToKey.apply
         monkeypatch.setattr(photometric._PhotometricToKey, "apply",
                             lambda *args: calls.append(1) or original(*args))
-        x, y = self.pair(torch.float32)
+        x, y = self.pair(torch.float64)
         images = {0: y, -1: x, 1: x.flip(-1)}
-        K = torch.eye(4).repeat(2, 1, 1)
+        K = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
         K[:, 0, 0], K[:, 1, 1], K[:, 0, 2], K[:, 1, 2] = 16.0, 16.0, 10.0, 6.0
-        poses = {fid: torch.eye(4).repeat(2, 1, 1) for fid in (-1, 1)}
-        disps = [torch.full((2, 1, 12 // 2**s, 20 // 2**s), 0.1) for s in range(2)]
-        terms = {}
+        gen = torch.Generator().manual_seed(7)
+        pose = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+        pose[:, :3, 3] = 0.05 * torch.randn(2, 3, dtype=torch.float64, generator=gen)
+        disps = [0.05 + 0.1 * torch.rand(2, 1, 12 // 2**s, 20 // 2**s, dtype=torch.float64,
+                                         generator=gen) for s in range(2)]
+        results = {}
         for compiled in (False, True):
-            loss = SelfSupervisedLoss(velocity_weight=0.0, compiled=compiled)
-            terms[compiled] = loss(images, disps, poses, K, torch.linalg.inv(K))["loss"]
+            leaves = [d.clone().requires_grad_() for d in disps] + [pose.clone().requires_grad_()]
+            poses = {-1: leaves[-1], 1: leaves[-1]}
+            loss = SelfSupervisedLoss(velocity_weight=0.0, smoothness_weight=0.1,
+                                      compiled=compiled)
+            total = loss(images, leaves[:-1], poses, K, torch.linalg.inv(K))["loss"]
+            total.backward()
+            results[compiled] = [total.detach()] + [leaf.grad for leaf in leaves]
         assert len(calls) == 2 * 2 + 2  # 2 refs x 2 scales warped + 2 identity errors
-        torch.testing.assert_close(terms[True], terms[False])
+        for ours, eager in zip(results[True], results[False], strict=True):
+            torch.testing.assert_close(ours, eager, rtol=1e-9, atol=1e-12)
 
 
 class TestMinReprojection:

@@ -6,6 +6,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from md4all.geometry.camera import backproject, project
+from md4all.ops import compiled as compiled_kernel
 
 
 def disp_to_depth(disp: Tensor, min_depth: float, max_depth: float) -> tuple[Tensor, Tensor]:
@@ -27,6 +28,14 @@ def disp_to_depth(disp: Tensor, min_depth: float, max_depth: float) -> tuple[Ten
     return scaled_disp, 1.0 / scaled_disp
 
 
+def sampling_grid(depth: Tensor, T: Tensor, K: Tensor, inv_K: Tensor) -> Tensor:
+    """Where each key pixel lands in the reference view, ``[B,H,W,2]`` in ``grid_sample``'s
+    [-1, 1] coordinates: ``depth [B,1,H,W]`` back-projected, moved by ``T``, projected by ``K``.
+    """
+    height, width = depth.shape[-2:]
+    return project(backproject(depth, inv_K), K, T, height, width)
+
+
 def warp_image(
     image: Tensor,
     depth: Tensor,
@@ -34,6 +43,7 @@ def warp_image(
     K: Tensor,
     inv_K: Tensor,
     padding_mode: str = "zeros",
+    compiled: bool = False,
 ) -> Tensor:
     """Synthesise the key view from a reference image by inverse warping (spec §7).
 
@@ -49,6 +59,8 @@ def warp_image(
         inv_K: ``[B,4,4]`` inverse of ``K``.
         padding_mode: ``grid_sample`` padding for pixels that leave the reference image
             (``"zeros"``, ``"border"`` or ``"reflection"``).
+        compiled: compute the sampling grid with a ``torch.compile``-d kernel (same values up
+            to float rounding; ``trainer.compile=true``). ``grid_sample`` stays eager.
 
     Returns:
         ``[B,C,H,W]`` the reference image resampled onto the key view.
@@ -62,9 +74,7 @@ def warp_image(
         raise ValueError(
             f"image and depth batch sizes differ: {image.shape[0]} vs {depth.shape[0]}"
         )
-    height, width = image.shape[-2:]
-    points = backproject(depth, inv_K)
-    grid = project(points, K, T, height, width)
+    grid = (compiled_kernel(sampling_grid) if compiled else sampling_grid)(depth, T, K, inv_K)
     return F.grid_sample(
         image, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True
     )

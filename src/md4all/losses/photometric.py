@@ -18,15 +18,13 @@ float rounding (tested in float64).
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import torch
 from kornia.filters import box_blur
 from torch import Tensor
 
-from md4all.ops import box_mean, box_mean_adjoint
+from md4all.ops import box_mean, box_mean_adjoint, compiled
 
 C1 = 0.01**2
 C2 = 0.03**2
@@ -156,12 +154,6 @@ def _photometric_backward_combine(back: Tensor, x: Tensor, y: Tensor, g_l1: Tens
     return back_mu + 2 * x * back_xx + y * back_xy + g_l1
 
 
-@functools.cache
-def _compiled(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """``torch.compile(fn)``, made once per function (Inductor compiles per input shape)."""
-    return torch.compile(fn, fullgraph=True)
-
-
 class _PhotometricToKey(torch.autograd.Function):
     """:func:`photometric_error` of ``x`` to a fixed key on compiled kernels, with its gradient
     for ``x`` written out (the SSIM part as in :class:`_SSIMToKey`, the L1 part
@@ -170,7 +162,7 @@ class _PhotometricToKey(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, x: Tensor, key: KeyStatistics, alpha: float) -> Tensor:
-        error, mu_x, m_xx, m_xy = _compiled(_photometric_forward)(
+        error, mu_x, m_xx, m_xy = compiled(_photometric_forward)(
             x, key.image, key.mean, key.mean_sq, key.var, alpha, key.c1, key.c2)
         ctx.save_for_backward(x, key.image, key.mean, key.mean_sq, key.var, mu_x, m_xx, m_xy)
         ctx.constants = (alpha, key.c1, key.c2)
@@ -179,10 +171,10 @@ class _PhotometricToKey(torch.autograd.Function):
     @staticmethod
     def backward(ctx: Any, grad: Tensor) -> tuple[Tensor | None, None, None]:
         x, y, *rest = ctx.saved_tensors
-        window_grads, g_l1 = _compiled(_photometric_backward_pointwise)(
+        window_grads, g_l1 = compiled(_photometric_backward_pointwise)(
             grad.contiguous(), x, y, *rest, *ctx.constants)
         back = box_mean_adjoint(window_grads)
-        return _compiled(_photometric_backward_combine)(back, x, y, g_l1), None, None
+        return compiled(_photometric_backward_combine)(back, x, y, g_l1), None, None
 
 
 def ssim(x: Tensor, y: Tensor | KeyStatistics, c1: float = C1, c2: float = C2) -> Tensor:

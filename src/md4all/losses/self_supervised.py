@@ -20,6 +20,7 @@ from md4all.losses.photometric import (
 )
 from md4all.losses.smoothness import edge_aware_smoothness
 from md4all.losses.velocity import velocity_loss
+from md4all.ops import compiled as compiled_kernel
 
 _UPSAMPLE_MODES = ("nearest", "nearest-exact", "bilinear", "bicubic", "area")
 _PADDING_MODES = ("zeros", "border", "reflection")
@@ -50,9 +51,9 @@ class SelfSupervisedLoss(nn.Module):
             authors' code does, although every scale is at full resolution, spec Q11).
         upsample_mode: ``F.interpolate`` mode that brings every scale to the input size.
         padding_mode: ``grid_sample`` padding of the warp.
-        compiled: run the photometric error's element-wise stages as ``torch.compile``-d
-            kernels (:func:`md4all.losses.photometric.photometric_error`; set by
-            ``trainer.compile=true``). Same values up to float rounding.
+        compiled: run the photometric error's element-wise stages, the warps' sampling grids
+            and the smoothness as ``torch.compile``-d kernels (set by ``trainer.compile=true``).
+            Same values up to float rounding.
     """
 
     def __init__(
@@ -203,7 +204,8 @@ class SelfSupervisedLoss(nn.Module):
             depth = 1.0 / disp.clamp(min=_MIN_DISP)
             errors = []
             for i, fid in enumerate(refs):
-                warped = warp_image(images[fid], depth, poses[fid], K, inv_K, self.padding_mode)
+                warped = warp_image(images[fid], depth, poses[fid], K, inv_K, self.padding_mode,
+                                    self.compiled)
                 errors.append(photometric_error(warped, key_stats, self.ssim_weight,
                                                 self.compiled))
                 if self.automask:
@@ -219,8 +221,10 @@ class SelfSupervisedLoss(nn.Module):
 
     def _smoothness(self, full_disps: list[Tensor], key: Tensor) -> Tensor:
         """Mean over scales of the edge-aware term, scale ``s`` weighted ``1/2^s`` if enabled."""
+        smoothness = (compiled_kernel(edge_aware_smoothness) if self.compiled
+                      else edge_aware_smoothness)
         per_scale = []
         for scale, disp in enumerate(full_disps):
             weight = 1.0 / 2**scale if self.smoothness_scale_weighting else 1.0
-            per_scale.append(weight * edge_aware_smoothness(disp, key))
+            per_scale.append(weight * smoothness(disp, key))
         return torch.stack(per_scale).mean()
