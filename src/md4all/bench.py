@@ -51,13 +51,6 @@ def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> f
     return statistics.median(times)
 
 
-def matmul_peak_gflops(n: int = 2048, repeats: int = 5) -> float:
-    """Achieved fp32 GFLOP/s of an ``n x n`` matmul: the machine's practical peak."""
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    seconds = median_seconds(lambda: a @ b, repeats)
-    return 2 * n**3 / seconds / 1e9
-
-
 class PeakSampler:
     """Samples the matmul peak between timed calls: ``sample()`` -> GFLOP/s of the fastest of
     ``tries`` ``n x n`` fp32 matmuls (a short burst, so it sees the machine's current state)."""
@@ -197,11 +190,11 @@ def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout:
     def infer() -> None:
         depth_net(image, conditions)
 
-    flops = {}
+    flop_counts = {}
     for name, fn, training in (("training step", train_step, True),
                                ("depth inference", infer, False)):
         module.train(training)
-        flops[name] = count_flops(fn)
+        flop_counts[name] = count_flops(fn)
     if compile_module:
         module.compile_for_training()
     rows = []
@@ -209,11 +202,10 @@ def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout:
                                ("depth inference", infer, False)):
         module.train(training)
         timed = side_by_side({name: fn}, repeats, warmup=3 if compile_module else 2)[name]
-        flops_ = flops[name]
-        seconds = timed["seconds"]
-        fraction = fraction_of_peak(flops_, timed["pairs"])
+        flops, seconds = flop_counts[name], timed["seconds"]
+        fraction = fraction_of_peak(flops, timed["pairs"])
         rows.append(f"| {name} | {layout} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
-                    f"{flops_ / 1e9:.2f} | {flops_ / seconds / 1e9:.1f} | {timed['peak']:.0f} | "
+                    f"{flops / 1e9:.2f} | {flops / seconds / 1e9:.1f} | {timed['peak']:.0f} | "
                     f"{100 * fraction:.0f} % |")
     return rows
 
