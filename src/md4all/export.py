@@ -12,7 +12,8 @@ one condition (``--condition day|night``). Formats:
 - ``aoti`` (``.pt2``): ``torch.export`` + AOTInductor, compiled ahead of time with freezing
   (BatchNorm folded, weights pre-packed, activations and padding fused into oneDNN
   convolutions); exporting needs a C++ compiler, running needs only PyTorch
-  (:class:`AotiRunner`). CPU only. The fastest on the CPU (README, Export).
+  (:class:`AotiRunner`). CPU only. With ONNX Runtime the fastest on the CPU (README,
+  Benchmark).
 
 Every file carries a JSON description (input size, depth range, normalisation, condition, source;
 :class:`ExportInfo`). After writing, the exported model is run against PyTorch on random images
@@ -44,7 +45,7 @@ from torch import Tensor, nn
 from md4all.data.io import write_bytes_atomic
 from md4all.models.depth_net import MIN_SIZE, STRIDE
 from md4all.models.normalization import InputNormalizer
-from md4all.ops import ReflectionPad1, StemMaxPool
+from md4all.ops import ReflectionPad1
 
 log = logging.getLogger(__name__)
 
@@ -120,16 +121,15 @@ def fixed_normalizer(normalizer: InputNormalizer, condition: str | None) -> Inpu
 
 
 def inference_copy(depth_net: nn.Module) -> nn.Module:
-    """An eval-mode copy of ``depth_net`` whose layers trace and export: md4all's CPU-tuned
-    operations (:mod:`md4all.ops`) become the PyTorch layers that compute the same values,
-    ``nn.ReflectionPad2d(1)`` and ``nn.MaxPool2d(3, 2, 1)``."""
+    """An eval-mode copy of ``depth_net`` whose layers trace and export: the training-only
+    autograd functions (:class:`md4all.ops.ReflectionPad1`, a cheaper backward) become
+    ``nn.ReflectionPad2d(1)``, which computes the same values. (:func:`md4all.ops.stem_max_pool`
+    takes PyTorch's own operation by itself while tracing or exporting.)"""
     net = copy.deepcopy(depth_net).eval()
     for module in list(net.modules()):
         for name, child in list(module.named_children()):
             if isinstance(child, ReflectionPad1):
                 setattr(module, name, nn.ReflectionPad2d(1))
-            elif isinstance(child, StemMaxPool):
-                setattr(module, name, nn.MaxPool2d(3, stride=2, padding=1))
     return net
 
 

@@ -129,10 +129,11 @@ def stem_max_pool(x: Tensor) -> Tensor:
     """ResNet's stem pooling ``max_pool2d(kernel 3, stride 2, padding 1)``:
     ``[B,C,H,W] -> [B,C,ceil(H/2),ceil(W/2)]``, output in the input's memory format.
 
-    CPU tensors that need a gradient take :class:`_StemMaxPool`; anything else (no gradient,
-    GPUs, tracing) PyTorch's own operation, forward in channels_last on the CPU.
+    CPU tensors that need a gradient take :class:`_StemMaxPool`, without one the channels_last
+    forward; GPUs, tracing, exporting and ``torch.compile`` take PyTorch's own operation.
     """
-    if x.device.type != "cpu" or torch.jit.is_tracing() or torch.compiler.is_compiling():
+    if (x.device.type != "cpu" or torch.jit.is_tracing() or torch.compiler.is_compiling()
+            or torch.compiler.is_exporting()):
         return F.max_pool2d(x, 3, 2, 1)
     if x.requires_grad and torch.is_grad_enabled():
         return _StemMaxPool.apply(x)
