@@ -11,9 +11,9 @@ every scale, and unwarped), so the key's window statistics are computed once
 hand-written backward pass (:class:`_SSIMToKey`): same values, a fraction of the work.
 With ``compiled=True`` (what ``trainer.compile=true`` turns on) :func:`photometric_error`
 against a key goes one step further (:class:`_PhotometricToKey`): SSIM and L1 in one function
-whose element-wise stages run as ``torch.compile``-d (Inductor) loops, recomputing instead of
-storing the intermediate maps: ~2x less time per comparison on the CPU, the same values up to
-float rounding (tested in float64).
+whose element-wise stages run as ``torch.compile``-d (Inductor) loops; it stores only the three
+box-mean maps and recomputes SSIM's factors from them in the backward: ~2x less time per
+comparison on the CPU, the same values up to float rounding (tested in float64).
 """
 
 from __future__ import annotations
