@@ -170,13 +170,18 @@ def synthetic_batch(batch: int, height: int, width: int) -> dict:
 LAYOUTS = ("NCHW", "channels_last", "channels_last+compile")
 
 
+def _optimizer(module: torch.nn.Module) -> torch.optim.Optimizer:
+    """The optimiser of a method's ``configure_optimizers`` (with or without a scheduler)."""
+    configured = module.configure_optimizers()
+    return configured["optimizer"] if isinstance(configured, dict) else configured
+
+
 def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout: str,
           compile_module: bool = False) -> list[str]:
     """Training-step and inference rows of one memory layout (``compile_module``: after the
     FLOPs are counted, :meth:`compile_for_training`, as ``trainer.compile=true``; the first
     calls, which compile, are warm-up)."""
-    optimizer = module.configure_optimizers()
-    optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
+    optimizer = _optimizer(module)
 
     def train_step() -> None:
         optimizer.zero_grad(set_to_none=True)
@@ -288,8 +293,7 @@ def accelerator_table(device: str, precision: str, height: int, width: int, batc
     torch.manual_seed(0)
     module = build_module(cfg.model, cfg.method).to(target)
     data = move_data_to_device(synthetic_batch(batch, height, width), target)
-    optimizer = module.configure_optimizers()
-    optimizer = optimizer["optimizer"] if isinstance(optimizer, dict) else optimizer
+    optimizer = _optimizer(module)
 
     def autocast() -> object:
         return (torch.autocast(target.type, dtype=torch.bfloat16)
