@@ -88,3 +88,19 @@ def test_accelerator_table_on_a_gpu() -> None:
     table = accelerator_table("cuda", "bf16-mixed", 64, 128, 2, repeats=3,
                               overrides=["model=small"])
     assert "GiB" in table and "training step" in table
+
+
+def test_flop_counter_counts_a_transposed_conv_per_output_pixel() -> None:
+    import torch
+    import torch.nn.functional as F
+
+    x, w = torch.ones(2, 3, 5, 7), torch.ones(3, 4, 4, 4)  # [C_in, C_out, 4, 4], stride 2
+    out = F.conv_transpose2d(x, w, stride=2, padding=3)
+    assert out.shape == (2, 4, 6, 10)
+    # interior outputs sum 2x2 taps of every input channel: that is the work done
+    assert out[0, 0, 2, 2] == 4 * 3
+    assert count_flops(lambda: F.conv_transpose2d(x, w, stride=2, padding=3)) == (
+        2 * 2 * 6 * 10 * 4 * 3 * 4)
+    # a kernel that is no multiple of the stride keeps PyTorch's count
+    w3 = torch.ones(3, 4, 3, 3)
+    assert count_flops(lambda: F.conv_transpose2d(x, w3, stride=2)) == 2 * 2 * 35 * 9 * 3 * 4

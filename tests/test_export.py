@@ -66,15 +66,18 @@ def test_exported_model_matches_pytorch(tmp_path: Path, checkpoint: Path, fmt: s
     assert result.info.input_size == SIZE and result.info.format == fmt
     runner = load_exported(out)
     assert runner.info == result.info
-    reference = DeployedDepthNet(load_depth_net(checkpoint))
+    reference = DeployedDepthNet(load_depth_net(checkpoint), fold=False)
+    folded = DeployedDepthNet(load_depth_net(checkpoint))
     images = _images(3)  # another batch size than the export's example: the batch is dynamic
     with torch.inference_mode():
         expected = reference(images)
         expected_net = load_depth_net(checkpoint).predict_depth(images, ["day"] * 3)
+        expected_folded = folded(images)
     actual = runner(images)
     assert actual.shape == (3, 1, *SIZE) and actual.dtype == torch.float32
     torch.testing.assert_close(actual, expected, rtol=1e-5, atol=1e-3)
     torch.testing.assert_close(expected, expected_net, rtol=0, atol=0)
+    torch.testing.assert_close(expected_folded, expected, rtol=1e-5, atol=1e-4)
     assert float(actual.min()) >= 0.1 - 1e-5 and float(actual.max()) <= 80.0 + 1e-3
     if fmt == "aoti":
         with pytest.raises(ExportError, match="compiled for the CPU"):
@@ -159,6 +162,8 @@ def test_export_latency_reports_both_side_by_side(checkpoint: Path) -> None:
         assert result[f"{name}_ms"] > 0 and result[f"{name}_of_peak"] > 0
     for name in ("onnx", "torchscript"):
         assert result[f"{name}_speedup"] > 0 and result[f"{name}_max_abs_error"] < 1e-3
-    assert result["gflop"] > 0 and result["peak_gflops"] == 100.0
+    assert result["peak_gflops"] == 100.0
+    # TorchScript runs the folded decoder (fewer FLOPs), ONNX the network as trained
+    assert 0 < result["torchscript_gflop"] < result["onnx_gflop"] <= result["eager_gflop"]
     table = latency_table(result)
     assert "| onnx |" in table and "| torchscript |" in table and "| eager |" in table

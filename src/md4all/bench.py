@@ -19,6 +19,7 @@ GFLOP/s over the mean of the two peaks around it, and the table reports medians 
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import statistics
 import subprocess
@@ -31,7 +32,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
-from torch.utils.flop_counter import FlopCounterMode
+from torch.utils.flop_counter import FlopCounterMode, conv_flop_count
 
 from md4all.config import conf_dir
 from md4all.data import keys
@@ -104,9 +105,24 @@ def fraction_of_peak(flops: float, pairs: list[tuple[float, float]]) -> float:
     return statistics.median(flops / seconds / 1e9 / peak for seconds, peak in pairs)
 
 
+def _convolution_flops(x_shape: list[int], w_shape: list[int], bias: object, stride: list[int],
+                       padding: list[int], dilation: list[int], transposed: bool, *args: object,
+                       out_shape: list[int] | None = None, **kwargs: object) -> int:
+    """PyTorch's count, except for a transposed convolution whose kernel is a multiple of its
+    stride: there each output pixel takes ``kernel / stride`` taps per axis, and taps that land
+    in the cropped padding are not counted (PyTorch counts every input pixel's whole kernel)."""
+    kernel = w_shape[2:]
+    if not transposed or out_shape is None or any(k % s for k, s in zip(kernel, stride)):
+        return conv_flop_count(x_shape, w_shape, out_shape, transposed=transposed)
+    taps = math.prod(k // s for k, s in zip(kernel, stride))
+    # weight [C_in, C_out/groups, k, k]: each output channel reads C_in/groups inputs
+    return 2 * out_shape[0] * math.prod(out_shape[2:]) * taps * w_shape[0] * w_shape[1]
+
+
 def count_flops(fn: Callable[[], object]) -> int:
     """FLOPs of one call of ``fn`` (convolutions, matmuls and their backward passes)."""
-    counter = FlopCounterMode(display=False)
+    counter = FlopCounterMode(display=False, custom_mapping={
+        torch.ops.aten.convolution: _convolution_flops})
     with counter:
         fn()
     return counter.get_total_flops()

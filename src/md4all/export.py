@@ -43,6 +43,7 @@ import torch
 from torch import Tensor, nn
 
 from md4all.data.io import write_bytes_atomic
+from md4all.models.depth_decoder import DepthDecoder, FoldedDepthDecoder
 from md4all.models.depth_net import MIN_SIZE, STRIDE
 from md4all.models.normalization import InputNormalizer
 from md4all.ops import ReflectionPad1
@@ -120,12 +121,19 @@ def fixed_normalizer(normalizer: InputNormalizer, condition: str | None) -> Inpu
     return InputNormalizer("dataset", dataset_stats=stats)
 
 
-def inference_copy(depth_net: nn.Module) -> nn.Module:
-    """An eval-mode copy of ``depth_net`` whose layers trace and export: the training-only
-    autograd functions (:class:`md4all.ops.ReflectionPad1`, a cheaper backward) become
-    ``nn.ReflectionPad2d(1)``, which computes the same values. (:func:`md4all.ops.stem_max_pool`
-    takes PyTorch's own operation by itself while tracing or exporting.)"""
+def inference_copy(depth_net: nn.Module, fold: bool = True) -> nn.Module:
+    """An eval-mode copy of ``depth_net`` whose layers trace and export.
+
+    With ``fold`` a :class:`DepthDecoder` becomes a :class:`FoldedDepthDecoder` (scale 0 only,
+    the nearest upsamplings folded into transposed convolutions: the same values with ~10 % fewer
+    FLOPs). The training-only autograd functions (:class:`md4all.ops.ReflectionPad1`, a cheaper
+    backward) become ``nn.ReflectionPad2d(1)``, which computes the same values.
+    (:func:`md4all.ops.stem_max_pool` takes PyTorch's own operation by itself while tracing or
+    exporting.)
+    """
     net = copy.deepcopy(depth_net).eval()
+    if fold and isinstance(getattr(net, "decoder", None), DepthDecoder):
+        net.decoder = FoldedDepthDecoder(net.decoder)
     for module in list(net.modules()):
         for name, child in list(module.named_children()):
             if isinstance(child, ReflectionPad1):
@@ -141,13 +149,15 @@ class DeployedDepthNet(nn.Module):
             ``normalizer``, ``min_depth``, ``max_depth`` and ``predict_depth(image, conditions)``
             such as AdaBins); it is copied, the original is left alone.
         condition: ``day``/``night`` for a daytime-normalised net (see :func:`fixed_normalizer`).
+        fold: fold the decoder's upsamplings into its convolutions (:func:`inference_copy`).
     """
 
-    def __init__(self, depth_net: nn.Module, condition: str | None = None) -> None:
+    def __init__(self, depth_net: nn.Module, condition: str | None = None,
+                 fold: bool = True) -> None:
         super().__init__()
         self.normalization = depth_net.normalizer.mode
         self.condition = condition if self.normalization == "daytime" else None
-        net = inference_copy(depth_net)
+        net = inference_copy(depth_net, fold)
         net.normalizer = fixed_normalizer(depth_net.normalizer, condition)
         self.net = net
         self.min_depth = float(net.min_depth)
@@ -489,7 +499,8 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; refusing to overwrite (pass --overwrite)")
     size = _resolve_size(checkpoint, input_size)
-    model = DeployedDepthNet(load_depth_net(checkpoint), condition)
+    depth_net = load_depth_net(checkpoint)
+    model = deployed_model(depth_net, fmt, condition)
     if condition is not None and model.condition is None:
         log.warning("--condition %s ignored: the depth net normalises with mode %r",
                     condition, model.normalization)
@@ -497,7 +508,9 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
     data = serialize(model, fmt, size, info, opset)
     write_bytes_atomic(out, data, overwrite=overwrite)
     runner = load_exported(out)
-    error = parity_error(model, runner, _example(parity_batch, size, seed=1))
+    # against the network as trained (the exported graph may have its decoder folded)
+    reference = DeployedDepthNet(depth_net, model.condition, fold=False)
+    error = parity_error(reference, runner, _example(parity_batch, size, seed=1))
     return ExportResult(out, info, error, parity_batch)
 
 
@@ -514,17 +527,24 @@ def serialize(model: DeployedDepthNet, fmt: str, size: tuple[int, int], info: Ex
 
 
 SUFFIXES = {"onnx": ".onnx", "torchscript": ".pt", "aoti": AOTI_SUFFIX}
+# Formats whose graph gets the folded decoder (FoldedDepthDecoder): faster with TorchScript and
+# AOTInductor (oneDNN transposed convolutions), slower with ONNX Runtime (its ConvTranspose),
+# measured side by side at 576x320 on 2 cores.
+FOLDED_FORMATS = ("torchscript", "aoti")
 
 
-def _exported_runners(model: DeployedDepthNet, size: tuple[int, int], formats: Sequence[str],
-                      folder: Path, threads: int) -> dict[str, Callable[[Tensor], Tensor]]:
-    runners: dict[str, Callable[[Tensor], Tensor]] = {}
-    for fmt in formats:
-        info = model.info(size, source="export_latency", fmt=fmt)
-        data = serialize(model, fmt, size, info)
-        path = write_bytes_atomic(folder / f"depth{SUFFIXES[fmt]}", data)
-        runners[fmt] = load_exported(path, threads=threads)
-    return runners
+def deployed_model(depth_net: nn.Module, fmt: str, condition: str | None = None
+                   ) -> DeployedDepthNet:
+    """The :class:`DeployedDepthNet` that format ``fmt`` exports (folded per
+    :data:`FOLDED_FORMATS`)."""
+    return DeployedDepthNet(depth_net, condition, fold=fmt in FOLDED_FORMATS)
+
+
+def _exported_runner(model: DeployedDepthNet, fmt: str, size: tuple[int, int], folder: Path,
+                     threads: int) -> Callable[[Tensor], Tensor]:
+    info = model.info(size, source="export_latency", fmt=fmt)
+    path = write_bytes_atomic(folder / f"depth{SUFFIXES[fmt]}", serialize(model, fmt, size, info))
+    return load_exported(path, threads=threads)
 
 
 def export_latency(
@@ -559,24 +579,29 @@ def export_latency(
     Returns:
         ``{"eager_ms", "<fmt>_ms" (medians), "eager_best_ms", "<fmt>_best_ms" (fastest call),
         "<fmt>_speedup" (eager / exported, medians), "<fmt>_best_speedup" (fastest calls),
-        "<fmt>_max_abs_error" (metres), "gflop" (eager FLOP count), "peak_gflops" (median
-        sample), "eager_of_peak", "<fmt>_of_peak", "threads", "size", "batch"}``.
+        "<fmt>_max_abs_error" (metres, against the network as trained), "eager_gflop",
+        "<fmt>_gflop" (the FLOPs each runs; lower where the decoder is folded), "peak_gflops"
+        (median sample), "eager_of_peak", "<fmt>_of_peak" (of its own FLOPs), "threads",
+        "size", "batch"}``.
     """
     from md4all.bench import PeakSampler, count_flops, fraction_of_peak, side_by_side
 
     size = check_input_size((height, width))
     threads = threads or default_threads()
     depth_net = depth_net.eval()
-    model = DeployedDepthNet(depth_net, condition)
+    models = {fmt: deployed_model(depth_net, fmt, condition) for fmt in formats}
     image = _example(batch, size, seed=2)
     conditions = [condition] * batch
+    reference = DeployedDepthNet(depth_net, condition, fold=False)
     with torch.inference_mode():
-        flops = count_flops(lambda: depth_net(image, conditions))
+        flops = {"eager": count_flops(lambda: depth_net(image, conditions))}
+        flops.update({fmt: count_flops(lambda m=m: m(image)) for fmt, m in models.items()})
     with tempfile.TemporaryDirectory(prefix="md4all-export-") as folder:
-        runners = _exported_runners(model, size, formats, Path(folder), threads)
+        runners = {fmt: _exported_runner(m, fmt, size, Path(folder), threads)
+                   for fmt, m in models.items()}
         result: dict[str, Any] = {"size": list(size), "batch": batch, "threads": threads}
         for name, runner in runners.items():
-            result[f"{name}_max_abs_error"] = parity_error(model, runner, image)
+            result[f"{name}_max_abs_error"] = parity_error(reference, runner, image)
 
         @torch.inference_mode()
         def eager() -> None:
@@ -586,14 +611,15 @@ def export_latency(
         calls.update({name: (lambda r=runner: r(image)) for name, runner in runners.items()})
         timed = side_by_side(calls, repeats, warmup, PeakSampler())
     peaks = [p for t in timed.values() for _, p in t["pairs"]]
-    result.update({"gflop": flops / 1e9,
-                   "peak_gflops": peak_gflops or statistics.median(peaks)})
+    result["peak_gflops"] = peak_gflops or statistics.median(peaks)
     eager_s, eager_best = timed["eager"]["seconds"], timed["eager"]["best"]
     for name, t in timed.items():
+        executed = flops[name]
+        result[f"{name}_gflop"] = executed / 1e9
         result[f"{name}_ms"] = t["seconds"] * 1e3
         result[f"{name}_best_ms"] = t["best"] * 1e3
-        result[f"{name}_of_peak"] = (flops / t["seconds"] / 1e9 / peak_gflops if peak_gflops
-                                     else fraction_of_peak(flops, t["pairs"]))
+        result[f"{name}_of_peak"] = (executed / t["seconds"] / 1e9 / peak_gflops if peak_gflops
+                                     else fraction_of_peak(executed, t["pairs"]))
         if name != "eager":
             result[f"{name}_speedup"] = eager_s / t["seconds"]
             result[f"{name}_best_speedup"] = eager_best / t["best"]
@@ -605,12 +631,13 @@ def latency_table(result: dict[str, Any]) -> str:
     height, width = result["size"]
     lines = [
         f"exported depth inference: {width}x{height}, batch {result['batch']}, fp32, "
-        f"{result['threads']} threads, {result['gflop']:.2f} GFLOP, median matmul peak "
-        f"{result['peak_gflops']:.0f} GFLOP/s",
+        f"{result['threads']} threads, median matmul peak {result['peak_gflops']:.0f} GFLOP/s; "
+        "GFLOP/s and of peak count the FLOPs each backend runs (fewer where the decoder's "
+        "upsampling is folded into its convolutions)",
         "",
-        "| backend | median | fastest | vs eager (median / fastest) | GFLOP/s | of peak | "
-        "max abs error (m) |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| backend | median | fastest | vs eager (median / fastest) | GFLOP | GFLOP/s | of peak "
+        "| max abs error (m) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     names = ["eager"] + [k[: -len("_speedup")] for k in result
                          if k.endswith("_speedup") and not k.endswith("_best_speedup")]
@@ -619,8 +646,9 @@ def latency_table(result: dict[str, Any]) -> str:
         speed = "1.00x" if name == "eager" else (
             f"{result[f'{name}_speedup']:.2f}x / {result[f'{name}_best_speedup']:.2f}x")
         error = "-" if name == "eager" else f"{result[f'{name}_max_abs_error']:.2e}"
-        lines.append(f"| {name} | {ms:.1f} ms | {best:.1f} ms | {speed} | "
-                     f"{result['gflop'] / ms * 1e3:.1f} | {100 * result[f'{name}_of_peak']:.0f} % "
+        gflop = result[f"{name}_gflop"]
+        lines.append(f"| {name} | {ms:.1f} ms | {best:.1f} ms | {speed} | {gflop:.2f} | "
+                     f"{gflop / ms * 1e3:.1f} | {100 * result[f'{name}_of_peak']:.0f} % "
                      f"| {error} |")
     return "\n".join(lines)
 

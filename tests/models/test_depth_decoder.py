@@ -6,7 +6,16 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from md4all.models.depth_decoder import DepthDecoder
+from md4all.bench import count_flops
+from md4all.models.depth_decoder import (
+    ConvBlock,
+    Conv3x3,
+    DepthDecoder,
+    FoldedDepthDecoder,
+    SingleChannelConv3x3,
+    UpsampledConvBlock,
+    upsampled_conv_kernel,
+)
 
 ENC = [64, 64, 128, 256, 512]
 # spec §11.1: index -> (out, in) channels of the decoder ModuleList
@@ -101,3 +110,105 @@ class TestDepthDecoder:
     def test_wrong_feature_count(self):
         with pytest.raises(ValueError, match="5 encoder features, got 4"):
             DepthDecoder(ENC)(_features()[:4])
+
+
+def _upsample_then_block(block: ConvBlock, x: torch.Tensor, skip: torch.Tensor | None):
+    """The decoder's own order: nearest 2x upsampling, concatenation, reflect-padded conv, ELU."""
+    up = F.interpolate(x, scale_factor=2, mode="nearest")
+    return block(up if skip is None else torch.cat([up, skip], dim=1))
+
+
+class TestUpsampledConvBlock:
+    def test_centre_tap_kernel_known_value(self):
+        # a 3x3 kernel with only its centre tap reads pixel j of the low-res image for both
+        # outputs 2j and 2j+1: transposed taps 1 and 2 per axis
+        weight = torch.zeros(1, 1, 3, 3, dtype=torch.float64)
+        weight[0, 0, 1, 1] = 1.0
+        axis = torch.tensor([0.0, 1.0, 1.0, 0.0], dtype=torch.float64)
+        assert torch.equal(upsampled_conv_kernel(weight)[0, 0], torch.outer(axis, axis))
+
+    def test_kernel_sums_all_taps_per_phase(self):
+        weight = torch.randn(3, 2, 3, 3, dtype=torch.float64)
+        kernel = upsampled_conv_kernel(weight)  # [C,O,4,4]
+        assert kernel.shape == (2, 3, 4, 4) and kernel.dtype == torch.float64
+        # each output phase (even/odd row, even/odd column) uses every 3x3 tap once
+        for a in (0, 1):
+            for b in (0, 1):
+                phase = kernel[:, :, [3 - a, 1 - a]][:, :, :, [3 - b, 1 - b]]
+                torch.testing.assert_close(phase.sum((-2, -1)), weight.sum((-2, -1)).T)
+
+    @pytest.mark.parametrize("size", [(2, 2), (3, 5), (5, 9)])
+    @pytest.mark.parametrize("skip_channels", [0, 3])
+    def test_float64_parity_with_upsampling(self, size, skip_channels):
+        torch.manual_seed(0)
+        block = ConvBlock(4 + skip_channels, 6).double().eval()
+        x = torch.randn(2, 4, *size, dtype=torch.float64)
+        skip = (torch.randn(2, skip_channels, 2 * size[0], 2 * size[1], dtype=torch.float64)
+                if skip_channels else None)
+        folded = UpsampledConvBlock(block, upsampled_channels=4)
+        torch.testing.assert_close(folded(x, skip), _upsample_then_block(block, x, skip),
+                                   rtol=0, atol=1e-12)
+
+    def test_skip_must_match(self):
+        block = UpsampledConvBlock(ConvBlock(7, 2), upsampled_channels=4)
+        with pytest.raises(ValueError, match="3 skip channels, got None"):
+            block(torch.randn(1, 4, 3, 3))
+        with pytest.raises(ValueError, match="upsampled_channels must be in 1..7"):
+            UpsampledConvBlock(ConvBlock(7, 2), upsampled_channels=8)
+
+
+class TestSingleChannelConv3x3:
+    def test_float64_parity(self):
+        torch.manual_seed(0)
+        conv = Conv3x3(5, 1).double()
+        x = torch.randn(2, 5, 6, 11, dtype=torch.float64)
+        torch.testing.assert_close(SingleChannelConv3x3(conv)(x), conv(x), rtol=0, atol=1e-12)
+
+    def test_constant_image_known_value(self):
+        conv = Conv3x3(2, 1).double()
+        with torch.no_grad():
+            conv.conv.weight.fill_(0.5)
+            conv.conv.bias.fill_(-1.0)
+        out = SingleChannelConv3x3(conv)(torch.full((1, 2, 4, 4), 3.0, dtype=torch.float64))
+        assert torch.all(out == 0.5 * 3.0 * 18 - 1.0)
+
+    def test_needs_one_output(self):
+        with pytest.raises(ValueError, match="1-output conv, got 4"):
+            SingleChannelConv3x3(Conv3x3(2, 4))
+
+
+class TestFoldedDepthDecoder:
+    @pytest.mark.parametrize("size", [(64, 128), (64, 64), (96, 160)])
+    def test_float64_parity_with_scale_0(self, size):
+        torch.manual_seed(0)
+        decoder = DepthDecoder(ENC).double().eval()
+        feats = [f.double() for f in _features(h=size[0], w=size[1])]
+        with torch.no_grad():
+            expected = decoder(feats)[0]
+            folded = FoldedDepthDecoder(decoder)(feats)
+        assert len(folded) == 1
+        torch.testing.assert_close(folded[0], expected, rtol=0, atol=1e-12)
+
+    def test_flops_saved_on_the_upsampled_channels(self):
+        decoder = DepthDecoder(ENC, scales=(0,)).eval()
+        folded_decoder = FoldedDepthDecoder(decoder)
+        feats = _features(batch=1)  # image 64x128
+        with torch.no_grad():
+            plain = count_flops(lambda: decoder(feats))
+            folded = count_flops(lambda: folded_decoder(feats))
+        # per output pixel and (upsampled input, output) channel pair 4 instead of 9 taps ...
+        saved = sum(2 * (64 >> i) * (128 >> i) * 5 * decoder.num_ch_dec[i] ** 2 for i in range(5))
+        # ... while the disparity matmul also runs on the 1-pixel border of its padded input
+        saved -= 2 * 9 * decoder.num_ch_dec[0] * (66 * 130 - 64 * 128)
+        assert plain - folded == saved and folded < 0.8 * plain
+
+    def test_leaves_the_decoder_alone(self):
+        decoder = DepthDecoder(ENC)
+        before = {k: v.clone() for k, v in decoder.state_dict().items()}
+        FoldedDepthDecoder(decoder)
+        assert decoder.training and all(torch.equal(before[k], v)
+                                        for k, v in decoder.state_dict().items())
+
+    def test_wrong_feature_count(self):
+        with pytest.raises(ValueError, match="5 encoder features, got 4"):
+            FoldedDepthDecoder(DepthDecoder(ENC))(_features()[:4])
