@@ -196,10 +196,9 @@ class TestFoldedDepthDecoder:
         with torch.no_grad():
             plain = count_flops(lambda: decoder(feats))
             folded = count_flops(lambda: folded_decoder(feats))
-        # per output pixel and (upsampled input, output) channel pair 4 instead of 9 taps ...
+        # per output pixel and (upsampled input, output) channel pair 4 instead of 9 taps; the
+        # disparity conv's matmul does the conv's multiply-adds
         saved = sum(2 * (64 >> i) * (128 >> i) * 5 * decoder.num_ch_dec[i] ** 2 for i in range(5))
-        # ... while the disparity matmul also runs on the 1-pixel border of its padded input
-        saved -= 2 * 9 * decoder.num_ch_dec[0] * (66 * 130 - 64 * 128)
         assert plain - folded == saved and folded < 0.8 * plain
 
     def test_leaves_the_decoder_alone(self):

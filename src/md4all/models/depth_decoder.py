@@ -182,12 +182,14 @@ class SingleChannelConv3x3(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         height, width = x.shape[-2:]
-        # per pixel of the padded input its contribution to each of the 9 neighbours [B,H+2,W+2,9]
-        per_tap = F.pad(x, (1, 1, 1, 1), mode="reflect").permute(0, 2, 3, 1) @ self.taps
+        # per pixel its contribution to each of its 9 neighbours [B,9,H,W]; padding these 9
+        # channels equals padding the C input channels first (a per-pixel map commutes with it)
+        per_tap = (x.permute(0, 2, 3, 1) @ self.taps).permute(0, 3, 1, 2)
+        padded = F.pad(per_tap, (1, 1, 1, 1), mode="reflect")
         out = self.bias.view(1, 1, 1)
         for k in range(9):
             dy, dx = divmod(k, 3)
-            out = out + per_tap[:, dy:dy + height, dx:dx + width, k]
+            out = out + padded[:, k, dy:dy + height, dx:dx + width]
         return out.unsqueeze(1)
 
 
