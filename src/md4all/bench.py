@@ -112,9 +112,9 @@ def _convolution_flops(x_shape: list[int], w_shape: list[int], bias: object, str
     stride: there each output pixel takes ``kernel / stride`` taps per axis, and taps that land
     in the cropped padding are not counted (PyTorch counts every input pixel's whole kernel)."""
     kernel = w_shape[2:]
-    if not transposed or out_shape is None or any(k % s for k, s in zip(kernel, stride)):
+    if not transposed or out_shape is None or any(k % s for k, s in zip(kernel, stride, strict=True)):
         return conv_flop_count(x_shape, w_shape, out_shape, transposed=transposed)
-    taps = math.prod(k // s for k, s in zip(kernel, stride))
+    taps = math.prod(k // s for k, s in zip(kernel, stride, strict=True))
     # weight [C_in, C_out/groups, k, k]: each output channel reads C_in/groups inputs
     return 2 * out_shape[0] * math.prod(out_shape[2:]) * taps * w_shape[0] * w_shape[1]
 

@@ -17,9 +17,10 @@ one condition (``--condition day|night``). Formats:
 
 TorchScript and AOTInductor export the decoder folded (:class:`FoldedDepthDecoder`: the nearest
 upsamplings folded into transposed convolutions, the same values with ~10 % fewer FLOPs; see
-:data:`FOLDED_FORMATS`). Every file carries a JSON description (input size, depth range, normalisation, condition, source;
-:class:`ExportInfo`). After writing, the exported model is run against PyTorch on random images
-and the largest absolute depth difference (metres) is printed and returned.
+:data:`FOLDED_FORMATS`). Every file carries a JSON description (input size, depth range,
+normalisation, condition, source; :class:`ExportInfo`). After writing, the exported model is run
+against the PyTorch network on random images and the largest absolute depth difference (metres)
+is printed and returned.
 
 :func:`export_latency` times eager PyTorch and the exported models side by side (bench).
 """

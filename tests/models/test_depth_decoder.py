@@ -8,8 +8,8 @@ import torch.nn.functional as F
 
 from md4all.bench import count_flops
 from md4all.models.depth_decoder import (
-    ConvBlock,
     Conv3x3,
+    ConvBlock,
     DepthDecoder,
     FoldedDepthDecoder,
     SingleChannelConv3x3,

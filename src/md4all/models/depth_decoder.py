@@ -217,6 +217,6 @@ class FoldedDepthDecoder(nn.Module):
             raise ValueError(f"FoldedDepthDecoder expects 5 encoder features, got {len(features)}")
         x = features[4]
         for i, level_conv, upsampled_conv in zip(range(4, -1, -1), self.level_convs,
-                                                 self.upsampled_convs):
+                                                 self.upsampled_convs, strict=True):
             x = upsampled_conv(level_conv(x), features[i - 1] if i > 0 else None)
         return [torch.sigmoid(self.dispconv(x))]
