@@ -15,7 +15,7 @@ from hydra import compose, initialize_config_dir
 
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
-from md4all.export import ExportError, export
+from md4all.export import DeployedDepthNet, ExportError, export, load_depth_net
 from md4all.methods.build import build_module
 from md4all.predict import (
     OutputOptions,
@@ -158,6 +158,16 @@ def test_daytime_model_needs_a_condition(tmp_path: Path) -> None:
     day = load_predictor(ckpt, device="cpu", condition="day").run(image)
     night = load_predictor(ckpt, device="cpu", condition="night").run(image)
     assert not torch.allclose(day, night)
+
+
+def test_checkpoint_predictor_equals_the_network(checkpoint: Path) -> None:
+    predictor = load_predictor(checkpoint, device="cpu")
+    images = torch.rand(2, 3, *SIZE, generator=torch.Generator().manual_seed(3))
+    with torch.inference_mode():
+        expected = DeployedDepthNet(load_depth_net(checkpoint), fold=False)(images)
+    depth = predictor.run(images)  # folded decoder, channels_last on the CPU
+    assert depth.shape == (2, 1, *SIZE) and depth.is_contiguous()
+    torch.testing.assert_close(depth, expected, rtol=1e-5, atol=1e-4)
 
 
 @pytest.mark.parametrize("fmt", ["onnx", "torchscript"])

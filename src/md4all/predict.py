@@ -278,9 +278,14 @@ def load_predictor(model: str | Path, device: str = "auto", condition: str | Non
     what = f"{path} ({deployed.normalization}"
     what += f" for {deployed.condition})" if deployed.condition else ")"
 
+    # on the CPU oneDNN's convolutions run faster in channels_last (576x320, 2 cores, side by
+    # side: 102 vs 126 ms a frame; the same values)
+    layout = torch.channels_last if torch_device.type == "cpu" else torch.contiguous_format
+    deployed = deployed.to(memory_format=layout)
+
     @torch.inference_mode()
     def run(images: Tensor) -> Tensor:
-        return deployed(images.to(torch_device))
+        return deployed(images.to(torch_device).contiguous(memory_format=layout)).contiguous()
 
     return Predictor(run, size, deployed.min_depth, deployed.max_depth, torch_device, what)
 
