@@ -176,6 +176,48 @@ class TestNonFiniteLoss:
         assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())
 
 
+POISON = '''
+import lightning as L
+
+class PoisonRankOne(L.Callback):
+    """Makes rank 1's training loss NaN at step `step`; rank 0's stays finite."""
+    def __init__(self, step: int) -> None:
+        self.step = step
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if trainer.global_rank != 1 or trainer.global_step != self.step:
+            return
+        original = pl_module.training_losses
+        def once(batch):
+            out = original(batch)
+            out["loss"] = out["loss"] * float("nan")
+            pl_module.training_losses = original
+            return out
+        pl_module.training_losses = once
+'''
+
+
+def test_ddp_ranks_skip_a_nonfinite_batch_together(tiny_world: Path, tmp_path: Path) -> None:
+    (tmp_path / "poison.py").write_text(POISON)
+    out = _run("md4all.train", *FAST, "trainer=ddp", "trainer.devices=2",
+               "trainer.accelerator=cpu", f"paths.data_dir={tiny_world.parents[1]}",
+               "trainer.max_steps=3", "+trainer.limit_val_batches=0",
+               "trainer.skip_nonfinite=true", "+callbacks.poison._target_=poison.PoisonRankOne",
+               "+callbacks.poison.step=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path,
+               extra_path=tmp_path)
+    assert out.returncode == 0, out.stderr[-4000:]
+    # both ranks skipped the step (rank 0's own loss was finite), then trained on
+    logged = out.stdout + out.stderr
+    assert logged.count("skipping a batch with a non-finite loss at step 1") == 2, logged[-4000:]
+    checkpoint = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+    # the skipped step counts as a step under DDP, but no parameter and no Adam moment moved
+    assert checkpoint["global_step"] == 3
+    adam_steps = {float(state["step"]) for state in
+                  checkpoint["optimizer_states"][0]["state"].values()}
+    assert adam_steps == {2.0}
+    assert all(torch.isfinite(v).all() for v in checkpoint["state_dict"].values()
+               if v.is_floating_point())
+
+
 def test_channels_last_gives_the_same_loss_and_gradients() -> None:
     """trainer.channels_last only changes the memory layout of networks and batches."""
     from md4all.bench import synthetic_batch

@@ -139,6 +139,7 @@ class DepthMethod(L.LightningModule):
     #: instead of stopping the run.
     skip_nonfinite: bool = False
     skipped_nonfinite: int = 0
+    _drop_gradients: bool = False
     #: Set from ``trainer.channels_last`` (md4all.train): networks and image batches in
     #: channels_last memory format (faster oneDNN convolutions on CPUs; same values).
     channels_last: bool = False
@@ -199,11 +200,33 @@ class DepthMethod(L.LightningModule):
         if self._nonfinite(losses["loss"], batch, batch_idx):
             self.log("train/skipped_nonfinite", float(self.skipped_nonfinite),
                      batch_size=batch_size)
-            return None  # Lightning skips backward and the optimiser step
+            if self.trainer.world_size == 1:
+                return None  # Lightning skips backward and the optimiser step
+            # Lightning cannot skip a step with several ranks: every rank backpropagates a zero
+            # that reaches each trained parameter (so DDP's all-reduce matches), and
+            # on_before_optimizer_step then drops the gradients
+            self._drop_gradients = True
+            trained = [p.sum() for p in self.parameters() if p.requires_grad]
+            return torch.stack(trained).sum() * 0.0
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=batch_size)
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"},
                       batch_size=batch_size)
         return losses["loss"]
+
+    @override
+    def on_before_optimizer_step(self, optimizer: torch.optim.Optimizer) -> None:
+        """After a skipped batch on several ranks: no gradients, so the optimiser leaves every
+        parameter and its state alone (a GradScaler gets NaN gradients and skips the step)."""
+        if not self._drop_gradients:
+            return
+        self._drop_gradients = False
+        scaler = getattr(self.trainer.precision_plugin, "scaler", None)
+        for group in optimizer.param_groups:
+            for param in group["params"]:
+                if scaler is not None and param.grad is not None:
+                    param.grad.fill_(float("nan"))
+                else:
+                    param.grad = None
 
     @override
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
