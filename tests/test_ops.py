@@ -7,7 +7,14 @@ import torch
 import torch.nn.functional as F
 from kornia.filters import box_blur
 
-from md4all.ops import box_mean, box_mean_adjoint, fold_reflection, reflection_pad1, stem_max_pool
+from md4all.ops import (
+    box_mean,
+    box_mean_adjoint,
+    fold_reflection,
+    reflection_pad1,
+    stem_max_pool,
+    upsample_nearest2x,
+)
 
 
 @pytest.fixture
@@ -107,3 +114,36 @@ class TestStemMaxPool:
         with torch.no_grad():
             assert torch.equal(stem_max_pool(x), F.max_pool2d(x, 3, 2, 1))
             assert stem_max_pool(x).is_contiguous()
+
+
+class TestUpsampleNearest2x:
+    @staticmethod
+    def _check(upsample, channels_last: bool) -> None:
+        generator = torch.Generator().manual_seed(2)
+        x = torch.randn(2, 3, 4, 5, dtype=torch.float64, generator=generator)
+        layout = torch.channels_last if channels_last else torch.contiguous_format
+        ours = x.clone(memory_format=layout).requires_grad_()
+        theirs = x.clone().requires_grad_()
+        out = upsample(ours)
+        expected = F.interpolate(theirs, scale_factor=2, mode="nearest")
+        assert torch.equal(out, expected) and out.is_contiguous(memory_format=layout)
+        grad = torch.randn(expected.shape, dtype=torch.float64, generator=generator)
+        out.backward(grad)
+        expected.backward(grad)
+        torch.testing.assert_close(ours.grad, theirs.grad, rtol=0, atol=1e-12)
+
+    @pytest.mark.parametrize("channels_last", [False, True])
+    def test_eager_is_interpolate(self, channels_last: bool) -> None:
+        self._check(upsample_nearest2x, channels_last)
+
+    @pytest.mark.parametrize("channels_last", [False, True])
+    def test_broadcast_form_under_compile(self, channels_last: bool,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+        # the branch torch.compile traces, run eagerly ...
+        monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)
+        self._check(upsample_nearest2x, channels_last)
+        monkeypatch.undo()
+        # ... and traced by Dynamo (the "eager" backend runs the captured graph as it is)
+        torch._dynamo.reset()
+        self._check(torch.compile(upsample_nearest2x, backend="eager", fullgraph=True),
+                    channels_last)

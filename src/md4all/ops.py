@@ -146,3 +146,23 @@ class StemMaxPool(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return stem_max_pool(x)
+
+
+def upsample_nearest2x(x: Tensor) -> Tensor:
+    """``F.interpolate(x, scale_factor=2, mode="nearest")``: ``[B,C,H,W] -> [B,C,2H,2W]``, in
+    the input's memory format.
+
+    Under ``torch.compile`` as a broadcast view: Inductor turns its backward into a sum of 2x2
+    blocks, ~10x faster than the scatter it makes of ``upsample_nearest2d``'s backward (the
+    decoder's five levels, fwd + bwd: 3.3 vs 38 ms on 2 cores). Eager PyTorch's own kernels are
+    the faster ones there (4.6 vs 22 ms), so eager code takes them.
+    """
+    if not torch.compiler.is_compiling():
+        return F.interpolate(x, scale_factor=2, mode="nearest")
+    batch, channels, height, width = x.shape
+    if x.is_contiguous(memory_format=torch.channels_last):
+        pixels = x.permute(0, 2, 3, 1)[:, :, None, :, None, :]  # [B,H,1,W,1,C]
+        up = pixels.expand(batch, height, 2, width, 2, channels)
+        return up.reshape(batch, 2 * height, 2 * width, channels).permute(0, 3, 1, 2)
+    up = x[:, :, :, None, :, None].expand(batch, channels, height, 2, width, 2)
+    return up.reshape(batch, channels, 2 * height, 2 * width)

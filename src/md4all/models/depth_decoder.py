@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from md4all.ops import ReflectionPad1
+from md4all.ops import ReflectionPad1, upsample_nearest2x
 
 
 class Conv3x3(nn.Module):
@@ -99,7 +99,7 @@ class DepthDecoder(nn.Module):
         x = features[4]
         for i in range(4, -1, -1):
             x = self._upconv(i, 0)(x)
-            x = F.interpolate(x, scale_factor=2, mode="nearest")
+            x = upsample_nearest2x(x)
             if i > 0:
                 x = torch.cat([x, features[i - 1]], dim=1)
             x = self._upconv(i, 1)(x)
