@@ -216,17 +216,14 @@ class DepthMethod(L.LightningModule):
     @override
     def on_before_optimizer_step(self, optimizer: torch.optim.Optimizer) -> None:
         """After a skipped batch on several ranks: no gradients, so the optimiser leaves every
-        parameter and its state alone (a GradScaler gets NaN gradients and skips the step)."""
+        parameter and its state alone. (Lightning's GradScaler has already unscaled the zero
+        gradients by now and found them finite; it steps, and the optimiser skips them.)"""
         if not self._drop_gradients:
             return
         self._drop_gradients = False
-        scaler = getattr(self.trainer.precision_plugin, "scaler", None)
         for group in optimizer.param_groups:
             for param in group["params"]:
-                if scaler is not None and param.grad is not None:
-                    param.grad.fill_(float("nan"))
-                else:
-                    param.grad = None
+                param.grad = None
 
     @override
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:

@@ -111,8 +111,8 @@ class DepthDecoder(nn.Module):
 # Nearest 2x upsampling repeats every pixel, so a 3x3 window of the upsampled image covers only
 # two low-resolution pixels per axis: output 2j reads x[j-1] (tap 0) and x[j] (taps 1+2), output
 # 2j+1 reads x[j] (taps 0+1) and x[j+1] (tap 2). That is a stride-2 transposed convolution with a
-# 4-tap kernel per axis on the low-resolution input (16 instead of 36 multiply-adds per output and
-# channel pair). A 1-pixel reflection of the upsampled image equals a 1-pixel edge pad of the
+# 4-tap kernel per axis on the low-resolution input, of which each output meets 2 per axis (4
+# instead of 9 multiply-adds per output pixel and channel pair). A 1-pixel reflection of the upsampled image equals a 1-pixel edge pad of the
 # low-resolution one, whose own border pixels then play x[-1] and x[h].
 # Row k of this matrix sums the 3x3 taps that the transposed kernel's tap k stands for.
 _UPSAMPLED_TAPS = ((0.0, 0.0, 1.0), (0.0, 1.0, 1.0), (1.0, 1.0, 0.0), (1.0, 0.0, 0.0))
@@ -131,7 +131,7 @@ class UpsampledConvBlock(nn.Module):
     """A :class:`ConvBlock` applied to ``cat(upsample2x(x), skip)`` without upsampling ``x``.
 
     ``ELU(conv3x3(reflect_pad(cat(nearest_2x(x), skip))))`` becomes ``ELU(transposed_conv(
-    edge_pad(x)) + conv3x3(reflect_pad(skip)))``: the same values with 16/36 of the
+    edge_pad(x)) + conv3x3(reflect_pad(skip)))``: the same values with 4/9 of the
     multiply-adds on the upsampled channels and no upsampled copy (see
     :func:`upsampled_conv_kernel`). Inference only (the weights are buffers).
 
