@@ -11,7 +11,7 @@ resizing, mixing, augmenting, collating with its workers), to compare with the s
 model is never starved while the pipeline delivers more.
 
 Timings on shared machines are noisy, and the machine's matmul peak itself moves from minute to
-minute (on the 2-core development VM between ~180 and ~370 GFLOP/s). Every fraction is therefore
+minute (on the 2-core development VM between ~180 and ~430 GFLOP/s). Every fraction is therefore
 measured side by side: each timed call is bracketed by matmul peak samples, its fraction is its
 GFLOP/s over the mean of the two peaks around it, and the table reports medians over the calls.
 """
@@ -395,7 +395,8 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
 
 def exported_table(height: int, width: int, batch: int, repeats: int,
                    overrides: list[str]) -> str:
-    """Latency of the exported depth net (ONNX Runtime, TorchScript) next to eager PyTorch."""
+    """Latency of the exported depth net (ONNX Runtime, TorchScript, AOTInductor) next to eager
+    PyTorch, side by side (:func:`md4all.export.export_latency`)."""
     from md4all.export import export_latency, latency_table
 
     cfg = train_config(overrides)

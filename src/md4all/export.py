@@ -12,8 +12,8 @@ one condition (``--condition day|night``). Formats:
 - ``aoti`` (``.pt2``): ``torch.export`` + AOTInductor, compiled ahead of time with freezing
   (BatchNorm folded, weights pre-packed, activations and padding fused into oneDNN
   convolutions); exporting needs a C++ compiler, running needs only PyTorch
-  (:class:`AotiRunner`). CPU only. With ONNX Runtime the fastest on the CPU (README,
-  Benchmark).
+  (:class:`AotiRunner`). CPU only. The fastest on the CPU, then TorchScript, then ONNX Runtime
+  (README, Benchmark).
 
 TorchScript and AOTInductor export the decoder folded (:class:`FoldedDepthDecoder`: the nearest
 upsamplings folded into transposed convolutions, the same values with ~10 % fewer FLOPs; see
