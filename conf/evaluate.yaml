@@ -4,6 +4,7 @@ defaults:
   - paths: default
   - profile: default
   - model: resnet18        # replaced by the model stored in the checkpoint
+  - weights: none          # ImageNet encoder files (conf/weights/); real datasets: imagenet
   - mixing: none           # evaluation never mixes; the group only completes the dataset config
   - method: baseline       # replaced by the method stored in the checkpoint
   - trainer: default
@@ -25,6 +26,10 @@ reference_constant: false
 # med (per-image median scaling) and pp_med, for each cap, per condition group; metrics.json keys
 # are {mode}/{cap}m/{group}/{metric} (plus the short raw/_med keys at dataset.eval.max_depth).
 eval:
+  # Which checkpoint of a run folder: last (the end of training, default) or best (the best by
+  # method.monitor on the val split; on nuScenes the split the tables report: optimistic).
+  # Written to checkpoint.json beside metrics.json; the table reports show it per row.
+  checkpoint: last
   # GT caps in metres evaluated in one pass, e.g. eval.caps=[40,50,60,80]; null: the dataset's
   # dataset.eval.max_depth only (which is always evaluated).
   caps: null

@@ -4,6 +4,7 @@ defaults:
   - paths: default
   - profile: default
   - model: resnet18
+  - weights: none          # ImageNet encoder files (conf/weights/); real datasets: imagenet
   - mixing: none
   - method: baseline
   - trainer: default

@@ -10,6 +10,7 @@ defaults:
   - paths: default
   - profile: default
   - model: resnet18        # unused; completes the dataset configs
+  - weights: none          # ImageNet encoder files (conf/weights/); real datasets: imagenet
   - mixing: none           # unused; completes the dataset configs
   - augmentation: none     # unused; completes the dataset configs
   - dataset: synthetic

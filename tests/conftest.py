@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def pytest_configure(config: pytest.Config) -> None:
     torch.set_num_threads(max(1, int(os.environ.get("OMP_NUM_THREADS", "2"))))
+    # Tests never read or fill the user's torch hub cache (ImageNet files of real-data configs):
+    # a URL they name resolves in this empty folder (subprocesses inherit it).
+    os.environ["TORCH_HOME"] = tempfile.mkdtemp(prefix="md4all-torch-home-")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

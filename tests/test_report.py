@@ -76,9 +76,19 @@ def _fake_runs(table_id: str, root: Path) -> None:
                 else paper + OFFSET[column.metric]
             metrics[protocol_key(row.mode, cap, column.group, column.metric)] = \
                 value / 100 if column.metric == "a1" else value
-    for path, metrics in files.items():
+    for index, (path, metrics) in enumerate(files.items()):
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(metrics))
+        if index % 2 == 0:  # md4all.evaluate's record of the checkpoint read (older: none)
+            record = {"path": "x.ckpt", "choice": "last", "epoch": 19, "global_step": 100 + index}
+            (path.parent / "checkpoint.json").write_text(json.dumps(record))
+
+
+def metrics_path_of(table_id: str, root: Path, prefix: str) -> Path:
+    from md4all.experiments import load_table, metrics_path
+
+    row = next(r for r in load_table(table_id).our_rows if r.name.startswith(prefix))
+    return metrics_path(root, row)
 
 
 def test_paper_table_side_by_side(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -88,10 +98,16 @@ def test_paper_table_side_by_side(tmp_path: Path, capsys: pytest.CaptureFixture[
     markdown = (tmp_path / "out" / "table2.md").read_text()
     assert markdown in printed
     lines = markdown.splitlines()
-    assert "| method | run / mode | day-clear absRel paper | ours | Δ |" in lines[4]
+    assert "| method | run / mode / checkpoint | day-clear absRel paper | ours | Δ |" in lines[4]
     dd = next(line for line in lines if line.startswith("| md4all-DD"))
     cells = [c.strip() for c in dd.strip("|").split("|")]
-    assert cells[1] == "robotcar/DD pp@50m"
+    record = metrics_path_of("table2", tmp_path, "md4all-DD").parent / "checkpoint.json"
+    label = (f"last (epoch 19, step {json.loads(record.read_text())['global_step']})"
+             if record.is_file() else "checkpoint ?")
+    assert cells[1] == f"robotcar/DD pp@50m, {label}"
+    labels = [line.split("|")[2] for line in lines[6:] if "(paper only)" not in line]
+    assert any("last (epoch 19, step 1" in cell for cell in labels)
+    assert any("checkpoint ?" in cell for cell in labels)
     assert cells[2:5] == ["0.1128", "0.1228", "+0.0100"]  # absRel: paper, ours, Δ
     assert cells[11:14] == ["87.13", "85.13", "-2.00"]  # day δ1 in %
     assert cells[23:26] == ["84.86", "82.86", "-2.00"]  # night δ1
@@ -103,8 +119,8 @@ def test_paper_table_side_by_side(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert r"\begin{tabular}{l|ccc|ccc|ccc|ccc|ccc|ccc|ccc|ccc}" in latex
     assert r"md4all-DD (Mv, dT(n)) & 0.1128 & 0.1228 & +0.0100 &" in latex
     assert r"\label{table:main_robotcar-reproduced}" in latex
-    with pytest.raises(FileExistsError, match="overwrite"):
-        main(["table2", "--root", str(tmp_path), "--out", str(tmp_path / "out")])
+    assert main(["table2", "--root", str(tmp_path), "--out", str(tmp_path / "out")]) == 2
+    assert "overwrite" in capsys.readouterr().err  # an existing table is a user error
     assert main(["table", "table2", "--root", str(tmp_path), "--out", str(tmp_path / "out"),
                  "--overwrite"]) == 0
 

@@ -181,7 +181,7 @@ def test_a_missing_file_fails_before_the_run_folder(key: str, extra: list[str], 
 def test_a_missing_data_dir_fails_before_the_run_folder(tmp_path: Path) -> None:
     missing = tmp_path / "no-such-data"
     run_dir = tmp_path / "run"
-    cfg = _compose("train", "dataset=nuscenes", f"paths.data_dir={missing}",
+    cfg = _compose("train", "dataset=nuscenes", "weights=none", f"paths.data_dir={missing}",
                    f"paths.root_dir={tmp_path}", f"paths.run_dir={run_dir}")
     with pytest.raises(Exception, match=str(missing / "nuscenes")):
         train(cfg)

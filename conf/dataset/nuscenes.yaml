@@ -3,6 +3,7 @@
 # LiDAR as GT. Point paths.data_dir (or dataset.root) at the folder holding trainval/ (and test/).
 defaults:
   - override /model: resnet18
+  - override /weights: imagenet   # ImageNet encoders, as the paper (weights=none: from scratch)
 
 dataset:
   name: nuscenes

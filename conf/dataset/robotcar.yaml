@@ -6,6 +6,7 @@
 # caps GT at 50 m; dataset.eval.max_depth=40 (or 60, 80) for the other caps.
 defaults:
   - override /model: resnet18
+  - override /weights: imagenet   # ImageNet encoders, as the paper (weights=none: from scratch)
 
 dataset:
   name: robotcar

@@ -12,6 +12,7 @@ model:
 method:
   _target_: md4all.methods.distillation.DayDistillation
   teacher: ???
+  teacher_checkpoint: last      # of a teacher run folder: last (the authors', spec §9) or best
   loss:
     _target_: md4all.losses.distillation.DistillationLoss
     space: ${profile.distillation_space}   # disparity (authors' code, Q4) or depth (paper Eq. 1)
@@ -33,7 +34,9 @@ method:
   eval_max_depth: ${dataset.eval.max_depth}
   # Test-time normalisation instead of the depth net's own (null: its own; A15: {mode: dataset}).
   eval_normalization: null
-  monitor: val/night/abs_rel
+  # The authors' DD monitor: val night abs_rel with flip post-processing (spec §9).
+  monitor: val/night/abs_rel_pp
+  val_flip_post_process: true
   sample_images_per_condition: 2
   # Teacher quirks of the authors' code: "train" BN mode (Q5); "student" normaliser (Q6).
   teacher_bn_mode: ${profile.teacher_bn_mode}

@@ -16,7 +16,7 @@ method:
     scale: 10.0
     chamfer_weight: 0.1
     min_depth: 1.0e-3
-    max_depth: ${model.max_depth}   # GT beyond the bins' range is ignored (AdaBins: no cap)
+    max_depth: null       # no upper GT bound, as AdaBins trains (A.5); a number ignores GT beyond
   lr: 3.57e-4
   encoder_lr_factor: 0.1
   # A.6 quirk: AdaBins' scalar OneCycle max_lr gives the encoder the full lr (profile=official).
@@ -43,4 +43,6 @@ method:
   val_flip_average: false     # AdaBins' online validation: a single prediction
   test_flip_average: true     # AdaBins' evaluate.py: mean of the image and its mirror
   monitor: val/all/abs_rel
+  # The protocol's pp modes: mean of the two depths (AdaBins, A.8) or md4all's ramp (official).
+  pp_fusion: ${profile.adabins_pp_fusion}
   sample_images_per_condition: 2

@@ -1,13 +1,13 @@
 # AdaBins (spec A.1-A.4): EfficientNet-B5 AdvProp encoder, DecoderBN, mini-ViT, 256 adaptive bins;
-# 78,257,328 parameters (encoder 28,340,784). ImageNet weights (not bundled):
-# model.encoder.weights=/path/to/tf_efficientnet_b5_ap-9e82fae8.pth (or its URL).
+# 78,257,328 parameters (encoder 28,340,784). ImageNet weights: weights.efficientnet_b5_ap
+# (conf/weights/; real data: the public AdvProp file tf_efficientnet_b5_ap-9e82fae8.pth by default).
 # The input must give n_query_channels + 1 .. max_tokens patch tokens on the H/2 x W/2 decoder map
 # (nuScenes 576x320 -> 180 tokens).
 encoder:
   width_multiplier: 1.6
   depth_multiplier: 2.2
   head_channels: null           # round(1280 x width): 2048
-  weights: null
+  weights: ${weights.efficientnet_b5_ap}
 decoder:
   features: 2048
   out_channels: 128

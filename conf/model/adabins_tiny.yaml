@@ -5,6 +5,7 @@ defaults:
   - adabins
   - _self_
 encoder:
+  weights: null                 # no ImageNet file fits this width: always from scratch
   width_multiplier: 0.25
   depth_multiplier: 0.25
   head_channels: 128

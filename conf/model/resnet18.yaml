@@ -1,10 +1,10 @@
 # Monodepth2 networks with a ResNet-18 encoder (spec §6), Monodepth2's initialisation.
-# ImageNet weights: model.encoder.weights=/path/to/resnet18-f37072fd.pth (or its URL).
+# ImageNet weights: weights.resnet18 (conf/weights/; real data: torchvision's file by default).
 encoder:
   num_layers: 18
   stage_widths: [64, 64, 128, 256, 512]
   blocks_per_stage: null
-  weights: null
+  weights: ${weights.resnet18}
 min_depth: 0.1
 max_depth: 80.0
 disp_bias_init: null            # synthetic preset: -4.6 (about 9 m everywhere at start)

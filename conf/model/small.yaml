@@ -4,6 +4,7 @@ defaults:
   - resnet18
   - _self_
 encoder:
+  weights: null                 # no ImageNet file fits these widths: always from scratch
   stage_widths: [32, 32, 64, 128, 256]
   blocks_per_stage: [1, 1, 1, 1]
 disp_bias_init: -4.6

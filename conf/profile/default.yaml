@@ -12,3 +12,4 @@ robotcar_intrinsics_height: cropped  # Q2 RobotCar K row 1 scaled by 320/768 (of
 robotcar_filter_full_image: false    # Q13 filter means over the cropped image (official: full)
 robotcar_sdk_interpolation: false    # A.9/A.10 interpolated VO, scan k at pose k (official: SDK)
 adabins_scalar_max_lr: false         # A.6 OneCycle: encoder at lr/10 (official: scalar max_lr)
+adabins_pp_fusion: mean              # A.8 pp of AdaBins rows: mean of 2 depths (official: ramp)

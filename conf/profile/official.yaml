@@ -13,3 +13,4 @@ robotcar_intrinsics_height: official
 robotcar_filter_full_image: true
 robotcar_sdk_interpolation: true
 adabins_scalar_max_lr: true
+adabins_pp_fusion: ramp

@@ -62,6 +62,25 @@ class TestFlipPostProcessedDepth:
         expected = flip_post_process(1.0 / depth, torch.flip(1.0 / depth, dims=[-1]))
         torch.testing.assert_close(1.0 / depth_pp, expected)
 
+    def test_adabins_rows_fuse_by_the_mean_of_the_two_depths(self):
+        """A method with ``pp_fusion="mean"`` (AdaBins' test-time flip, A.8): pp depth = the mean
+        of the depth and the mirrored depth, in every column (no ramp at the borders)."""
+        method = PositionDepth()
+        method.pp_fusion = "mean"
+        image = torch.rand(1, 3, 2, 41, generator=torch.Generator().manual_seed(0))
+        depth, depth_pp = flip_post_processed_depth(method, image, ["day-rain"])
+        depth_row = 1.0 / (1.0 + torch.arange(41, dtype=torch.float32))
+        torch.testing.assert_close(depth_pp[0, 0, 1], 0.5 * (depth_row + depth_row.flip(0)))
+        method.pp_fusion = "ramp"  # profile=official: md4all's disparity-space ramp
+        _, ramp = flip_post_processed_depth(method, image, ["day-rain"])
+        torch.testing.assert_close(1.0 / ramp[0, 0, 1, :3], 1.0 / depth_row.flip(0)[:3])
+
+    def test_supervised_config_fuses_by_mean_and_trains_without_a_gt_cap(self):
+        cfg = _compose("train", "dataset=synthetic", "ablation=sup_all")
+        assert cfg.method.pp_fusion == "mean" and cfg.method.loss.max_depth is None
+        official = _compose("train", "dataset=synthetic", "ablation=sup_all", "profile=official")
+        assert official.method.pp_fusion == "ramp"
+
     def test_equivariant_model_is_unchanged(self):
         image = torch.rand(1, 3, 4, 9, generator=torch.Generator().manual_seed(1))
         depth, depth_pp = flip_post_processed_depth(ContentDepth(), image, ["night-clear"])
@@ -191,3 +210,39 @@ def test_evaluate_rejects_bad_keys(untrained_checkpoint: Path, tmp_path: Path) -
     with pytest.raises(ValueError, match="eval.print_modes"):
         evaluate(cfg)
     assert not (tmp_path / "e").exists()  # failed before any work
+
+
+def test_evaluate_reads_last_ckpt_unless_best_is_asked_and_records_it(
+        untrained_checkpoint: Path, tiny_world: Path, tmp_path: Path) -> None:
+    """A run folder's ``last.ckpt`` by default (not the best-on-val one); ``checkpoint.json``
+    says which file, choice, epoch and step each evaluation read."""
+    folder = tmp_path / "run" / "checkpoints"
+    folder.mkdir(parents=True)
+    state = torch.load(untrained_checkpoint, weights_only=True)
+    best = folder / "best-step=10.ckpt"
+    torch.save({**state, "epoch": 1, "global_step": 10}, best)
+    shifted = {k: v * 1.5 if v.is_floating_point() else v for k, v in state["state_dict"].items()}
+    callbacks = {"ModelCheckpoint{'monitor': 'val/day-clear/abs_rel'}":
+                 {"best_model_path": str(best)}}
+    torch.save({**state, "state_dict": shifted, "epoch": 5, "global_step": 60,
+                "callbacks": callbacks}, folder / "last.ckpt")
+    results = {}
+    for choice in ("last", "best"):
+        run_dir = tmp_path / f"eval-{choice}"
+        cfg = _compose("evaluate", "dataset=synthetic", "dataset.world.preset=tiny",
+                       f"paths.data_dir={tiny_world.parents[1]}", f"paths.run_dir={run_dir}",
+                       f"checkpoint={folder.parent}", "dataset.datamodule.num_workers=0",
+                       "trainer.enable_progress_bar=false", "eval.flip=false",
+                       "eval.print_modes=[raw]", *([f"eval.checkpoint={choice}"]
+                                                   if choice == "best" else []))
+        results[choice] = evaluate(cfg)["all/abs_rel"]
+        record = json.loads((run_dir / "checkpoint.json").read_text())
+        expected = {"last": (folder / "last.ckpt", 5, 60), "best": (best, 1, 10)}[choice]
+        assert (Path(record["path"]), record["epoch"], record["global_step"]) == \
+            (expected[0].resolve(), expected[1], expected[2])
+        assert record["choice"] == choice
+    assert results["last"] != results["best"]
+    cfg = _compose("evaluate", "dataset=synthetic", f"checkpoint={folder.parent}",
+                   f"paths.run_dir={tmp_path / 'e'}", "eval.checkpoint=newest")
+    with pytest.raises(ValueError, match="eval.checkpoint must be one of"):
+        evaluate(cfg)

@@ -14,8 +14,9 @@ from torch.utils.data import DataLoader
 
 from md4all.config import conf_dir
 from md4all.data import keys
+from md4all.eval.metrics import DepthMetrics, flip_post_process
 from md4all.losses.distillation import DistillationLoss
-from md4all.methods.build import build_module, load_module
+from md4all.methods.build import build_module, load_module, resolve_checkpoint
 from md4all.methods.distillation import DayDistillation, load_teacher_depth_net
 from md4all.models.depth_net import DepthNet
 from md4all.models.normalization import InputNormalizer
@@ -279,7 +280,8 @@ def test_dd_config_composes_and_builds(teacher_ckpt: Path, tmp_path: Path) -> No
     assert cfg.method.loss.space == "disparity"
     assert cfg.method.teacher_bn_mode == "eval"
     assert cfg.method.teacher_normalization == "teacher"
-    assert cfg.method.monitor == "val/night/abs_rel"
+    assert cfg.method.monitor == "val/night/abs_rel_pp" and cfg.method.val_flip_post_process
+    assert cfg.method.teacher_checkpoint == "last"
     module = build_module(model_config(STUDENT_NORM), cfg.method)
     assert isinstance(module, DayDistillation) and module.teacher_path == str(teacher_ckpt)
     assert isinstance(module.configure_optimizers()["optimizer"], torch.optim.Adam)
@@ -327,3 +329,58 @@ def test_a11_hybrid_mixes_distillation_and_self_supervision_per_sample(teacher_c
     assert torch.allclose(terms["loss"], 0.75 * distill + 0.25 * ss, rtol=1e-5)
     assert torch.allclose(terms["distillation"], distill)
     assert "easy/photometric" in terms
+
+
+def _run_folder(tmp_path: Path, teacher_ckpt: Path) -> tuple[Path, Path, Path]:
+    """A run folder as md4all.train writes it: last.ckpt records a different best checkpoint."""
+    folder = tmp_path / "baseline" / "checkpoints"
+    folder.mkdir(parents=True)
+    last, best = folder / "last.ckpt", folder / "epoch=03-step=40.ckpt"
+    state = torch.load(teacher_ckpt, weights_only=True)
+    torch.save(state, best)
+    changed = {k: v + 1.0 if v.is_floating_point() else v for k, v in state["state_dict"].items()}
+    callbacks = {"ModelCheckpoint{'monitor': 'val/day-clear/abs_rel'}":
+                 {"best_model_path": str(best), "best_model_score": torch.tensor(0.1)}}
+    torch.save({**state, "state_dict": changed, "callbacks": callbacks}, last)
+    return folder.parent, last, best
+
+
+@pytest.mark.parametrize("which", ["last", "best"])
+def test_the_teacher_is_the_runs_last_checkpoint_unless_best_is_asked(
+        teacher_ckpt: Path, tmp_path: Path, which: str) -> None:
+    run, last, best = _run_folder(tmp_path, teacher_ckpt)
+    assert resolve_checkpoint(run, which) == {"last": last, "best": best}[which]
+    assert resolve_checkpoint(run) == last  # the authors' teacher (spec §9)
+    module = make_dd(run, teacher_checkpoint=which)
+    teacher = module.load_teacher()
+    expected = torch.load({"last": last, "best": best}[which], weights_only=True)["state_dict"]
+    key = "depth_net.encoder.encoder.conv1.weight"
+    assert torch.equal(teacher.state_dict()[key.removeprefix("depth_net.")], expected[key])
+    with pytest.raises(Exception, match="teacher_checkpoint must be one of"):
+        make_dd(run, teacher_checkpoint="newest")  # (wrapped by Hydra's instantiate)
+
+
+def test_validation_logs_the_flip_post_processed_metrics_it_monitors(teacher_ckpt: Path) -> None:
+    """``val/{group}/{metric}_pp`` (the DD monitor) equals the metrics of the Monodepth-fused
+    disparity of the image and its mirror (spec §10), computed here by hand."""
+    module = make_dd(teacher_ckpt).eval()
+    batch = make_batch(n=3, seed=4)
+    batch[keys.CONDITION] = ["night-clear", "night-rain", "day-clear"]
+    logged: dict[str, float] = {}
+    module.log_dict = lambda values, **_: logged.update(values)  # type: ignore[method-assign]
+    with torch.no_grad():
+        module.validation_step(batch, 0)
+        module.on_validation_epoch_end()
+        image = batch[keys.IMAGE][0]
+        disp = module.depth_net(image, batch[keys.CONDITION])[0]
+        mirrored = module.depth_net(torch.flip(image, dims=[-1]), batch[keys.CONDITION])[0]
+    fused = flip_post_process(disp, torch.flip(mirrored, dims=[-1]))
+    assert not torch.allclose(fused, disp)  # the mirror changes the answer: pp is not raw
+    reference = DepthMetrics(min_depth=0.1, max_depth=80.0, median_scaling=False)
+    reference.update(1.0 / fused, batch[keys.DEPTH_GT], batch[keys.CONDITION])
+    for key, value in reference.compute().items():
+        assert logged[f"val/{key}_pp"] == pytest.approx(float(value), rel=1e-6)
+    assert logged["val/night/abs_rel_pp"] != pytest.approx(logged["val/night/abs_rel"])
+    assert not any(k.endswith("_med_pp") for k in logged)
+    off = make_dd(teacher_ckpt, val_flip_post_process=False)
+    assert off.val_metrics_pp is None

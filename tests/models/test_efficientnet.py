@@ -146,7 +146,7 @@ class TestWeights:
         gen = torch.Generator().manual_seed(0)
         state = {k: torch.randn(s, generator=gen) if s else torch.tensor(7)
                  for k, s in b5_public_layout().items()}
-        path = tmp_path / "tf_efficientnet_b5_ap-9e82fae8.pth"
+        path = tmp_path / "tf_efficientnet_b5_ap.pth"  # random weights: no hash in the name
         torch.save(state, path)
         loaded = EfficientNet(weights=str(path)).state_dict()  # classifier dropped
         assert "classifier.weight" not in loaded

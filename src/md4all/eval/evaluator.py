@@ -69,12 +69,15 @@ def flip_post_processed_depth(
     """Raw and flip post-processed depth of ``image [B,3,H,W]`` -> two ``[B,1,h,w]``.
 
     The mirrored image is predicted, its output mirrored back and fused with the raw one by
-    :func:`~md4all.eval.metrics.flip_post_process` in disparity space (spec §10); ``depth``
-    (the raw prediction) is computed when not given.
+    :func:`~md4all.eval.metrics.flip_post_process` in disparity space (spec §10), or, for a
+    method whose ``pp_fusion`` is ``"mean"`` (AdaBins, A.8), as the mean of the two depths;
+    ``depth`` (the raw prediction) is computed when not given.
     """
     if depth is None:
         depth = predict_depth(method, image, conditions)
     depth_flipped = predict_depth(method, torch.flip(image, dims=[-1]), conditions)
+    if getattr(method, "pp_fusion", "ramp") == "mean":
+        return depth, 0.5 * (depth + torch.flip(depth_flipped, dims=[-1]))
     disp_pp = flip_post_process(1.0 / depth, torch.flip(1.0 / depth_flipped, dims=[-1]))
     return depth, 1.0 / disp_pp
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from md4all.eval.metrics import protocol_key
+from md4all.eval.results import CHECKPOINT_RECORD
 from md4all.experiments import PERCENT_METRICS, Row, Table, metrics_path
 
 # Decimals of each metric in the paper's tables.
@@ -111,9 +112,20 @@ def _row_label(row: Row, ours: Sequence[float] | None) -> str:
     return row.name
 
 
+def checkpoint_label(metrics_file: Path) -> str:
+    """Which checkpoint a row's evaluation read, e.g. ``last (epoch 19, step 37840)``, from the
+    ``checkpoint.json`` beside its ``metrics.json`` (``checkpoint ?`` where there is none)."""
+    path = Path(metrics_file).parent / CHECKPOINT_RECORD
+    if not path.is_file():
+        return "checkpoint ?"
+    record = json.loads(path.read_text())
+    return f"{record['choice']} (epoch {record['epoch']}, step {record['global_step']})"
+
+
 def markdown_report(table: Table, values: Sequence[Sequence[float] | None], root: Path) -> str:
-    """Markdown: a title, then a row per paper row and (paper, ours, Δ) per column."""
-    header = ["method", "run / mode"]
+    """Markdown: a title, then a row per paper row (with the checkpoint its evaluation read)
+    and (paper, ours, Δ) per column."""
+    header = ["method", "run / mode / checkpoint"]
     for column in table.columns:
         header += [f"{column.label} paper", "ours", "Δ"]
     lines = [f"## {table.id}: {table.title}", "",
@@ -124,6 +136,8 @@ def markdown_report(table: Table, values: Sequence[Sequence[float] | None], root
         run = f"{row.run.name} {row.mode}@{row.cap:g}m" if row.ours else MISSING
         if row.ours and row.evaluation.variant:
             run += f" ({row.evaluation.variant})"
+        if row.ours and ours is not None:
+            run += f", {checkpoint_label(metrics_path(root, row))}"
         cells = [_row_label(row, ours), run, *_cells(table, row, ours)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"

@@ -34,6 +34,11 @@ _HEADERS = {
 }
 
 
+#: Beside ``metrics.json``: which checkpoint an evaluation read (path, ``eval.checkpoint``
+#: choice, epoch, global step), written by ``md4all.evaluate``.
+CHECKPOINT_RECORD = "checkpoint.json"
+
+
 def groups_in(metrics: Mapping[str, float]) -> list[str]:
     """Groups that have a short ``{group}/count`` key: :data:`GROUP_ORDER` first, others after
     (protocol keys such as ``raw/80m/night/count`` are not groups)."""

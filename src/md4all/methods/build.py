@@ -54,12 +54,25 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path} is not a loadable md4all checkpoint: {error}") from error
 
 
-def resolve_checkpoint(path: str | Path) -> Path:
+#: Which checkpoint of a run folder: its ``last.ckpt`` (the authors' teacher, spec §9; the end
+#: of training) or the best by ``method.monitor`` (chosen on the val split, which the nuScenes
+#: tables also report: optimistic there).
+CHECKPOINT_CHOICES = ("last", "best")
+
+
+def resolve_checkpoint(path: str | Path, which: str = "last") -> Path:
     """A checkpoint file from a file, a run folder or its ``checkpoints/`` folder.
 
-    For a folder, the best checkpoint recorded by the ModelCheckpoint callback in ``last.ckpt``
-    is used when it exists, else ``last.ckpt``.
+    For a folder, ``which="last"`` gives ``last.ckpt``; ``which="best"`` the best checkpoint
+    recorded by the ModelCheckpoint callback in ``last.ckpt`` (``last.ckpt`` if none is recorded).
+    A file is returned as it is.
+
+    Raises:
+        ValueError: ``which`` is not one of :data:`CHECKPOINT_CHOICES`.
+        FileNotFoundError: no file and no ``last.ckpt`` in the folder.
     """
+    if which not in CHECKPOINT_CHOICES:
+        raise ValueError(f"checkpoint choice must be one of {CHECKPOINT_CHOICES}, got {which!r}")
     path = Path(path)
     if path.is_file():
         return path
@@ -68,6 +81,8 @@ def resolve_checkpoint(path: str | Path) -> Path:
     if not last.is_file():
         raise FileNotFoundError(f"no checkpoint at {path} (expected a .ckpt file or a run folder "
                                 f"holding checkpoints/last.ckpt)")
+    if which == "last":
+        return last
     for key, state in read_checkpoint(last).get("callbacks", {}).items():
         if key.startswith("ModelCheckpoint") and state.get("best_model_path"):
             best = Path(state["best_model_path"])
@@ -77,12 +92,14 @@ def resolve_checkpoint(path: str | Path) -> Path:
     return last
 
 
-def load_module(path: str | Path, **method_overrides: Any) -> L.LightningModule:
+def load_module(path: str | Path, which: str = "last", **method_overrides: Any
+                ) -> L.LightningModule:
     """Rebuild the LightningModule stored in a checkpoint written by ``md4all.train``.
 
-    ImageNet initialisation is skipped (the checkpoint holds the trained weights).
+    ``path`` is a file or a run folder (``which``: see :func:`resolve_checkpoint`). ImageNet
+    initialisation is skipped (the checkpoint holds the trained weights).
     """
-    path = resolve_checkpoint(path)
+    path = resolve_checkpoint(path, which)
     checkpoint = read_checkpoint(path)
     build = checkpoint.get("hyper_parameters", {}).get("build_config")
     if not isinstance(build, str):

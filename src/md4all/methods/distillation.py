@@ -15,7 +15,7 @@ from typing_extensions import override
 from md4all.data import keys
 from md4all.losses.distillation import DistillationLoss
 from md4all.losses.self_supervised import SelfSupervisedLoss
-from md4all.methods.build import load_module
+from md4all.methods.build import CHECKPOINT_CHOICES, load_module
 from md4all.methods.self_supervised import (
     DepthMethod,
     OptimizerFactory,
@@ -46,12 +46,13 @@ def select(batch: Mapping[str, Any], mask: Tensor) -> dict[str, Any]:
     return out
 
 
-def load_teacher_depth_net(path: str | Path) -> DepthNet:
-    """The depth net of a checkpoint written by ``md4all.train`` (a .ckpt or its run folder)."""
+def load_teacher_depth_net(path: str | Path, which: str = "last") -> DepthNet:
+    """The depth net of a checkpoint written by ``md4all.train`` (a .ckpt or its run folder;
+    ``which`` checkpoint of a folder: ``last`` or ``best``)."""
     hint = ("the DD teacher must be a baseline checkpoint written by md4all.train (a .ckpt file "
             "or its run folder): method.teacher=PATH")
     try:
-        module = load_module(path)
+        module = load_module(path, which)
     except FileNotFoundError as error:
         raise FileNotFoundError(f"DD teacher not found at {path}: {hint} ({error})") from error
     except ValueError as error:
@@ -78,6 +79,8 @@ class DayDistillation(DepthMethod):
     Args:
         depth_net: the student, the network that is trained and deployed.
         teacher: path of the baseline checkpoint (.ckpt or run folder); needed only to fit.
+        teacher_checkpoint: which checkpoint of a teacher run folder: ``last`` (the authors'
+            ``last.ckpt``, spec §9) or ``best`` (the best by the baseline's monitor).
         loss: the distillation loss.
         optimizer: ``f(params) -> Optimizer`` (Hydra ``_partial_``); it gets the student only.
         scheduler: ``f(optimizer) -> LRScheduler`` or ``None``.
@@ -85,6 +88,8 @@ class DayDistillation(DepthMethod):
         flip_probability: chance that a whole batch's student input is mirrored (spec §5.5).
         eval_min_depth, eval_max_depth: GT validity range of the metrics.
         monitor: the metric the best checkpoint is chosen by (kept for the record).
+        val_flip_post_process: also validate the flip post-processed depth (``val/.../*_pp``,
+            the authors' monitor ``abs_rel_pp``; one more forward pass per validation batch).
         sample_images_per_condition: pictures per condition written after each evaluation.
         eval_normalization: test-time input normalisation instead of the depth net's own
             (``None``: the net's own; ablation A15 uses ``{mode: dataset}``).
@@ -115,10 +120,12 @@ class DayDistillation(DepthMethod):
         eval_min_depth: float = 0.1,
         eval_max_depth: float = 80.0,
         eval_normalization: Mapping[str, Any] | None = None,
-        monitor: str = "val/night/abs_rel",
+        monitor: str = "val/night/abs_rel_pp",
+        val_flip_post_process: bool = True,
         sample_images_per_condition: int = 2,
         teacher_bn_mode: str = "eval",
         teacher_normalization: str = "teacher",
+        teacher_checkpoint: str = "last",
         pose_net: nn.Module | None = None,
         easy_loss: SelfSupervisedLoss | None = None,
         pose_temporal_ordering: bool = False,
@@ -142,12 +149,16 @@ class DayDistillation(DepthMethod):
         self.pose_temporal_ordering = pose_temporal_ordering
         self.depth_net = depth_net
         self.loss = loss
+        if teacher_checkpoint not in CHECKPOINT_CHOICES:
+            raise ValueError(f"teacher_checkpoint must be one of {CHECKPOINT_CHOICES}, "
+                             f"got {teacher_checkpoint!r}")
         self.teacher_path = teacher
+        self.teacher_checkpoint = teacher_checkpoint
         self.teacher_bn_mode = teacher_bn_mode
         self.teacher_normalization = teacher_normalization
         self.init_training(optimizer, scheduler, scheduler_interval, flip_probability)
         self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
-                             eval_normalization)
+                             eval_normalization, val_flip_post_process=val_flip_post_process)
         # A tuple, so nn.Module does not register the teacher (see the class docstring).
         self._teacher: tuple[DepthNet, ...] = ()
 
@@ -167,13 +178,13 @@ class DayDistillation(DepthMethod):
         if self.teacher_path is None:
             raise ValueError("DayDistillation needs a teacher to fit: set method.teacher=PATH to "
                              "a baseline checkpoint written by md4all.train")
-        teacher = load_teacher_depth_net(self.teacher_path)
+        teacher = load_teacher_depth_net(self.teacher_path, self.teacher_checkpoint)
         if self.teacher_normalization == "student":
             teacher.normalizer = copy.deepcopy(self.depth_net.normalizer)
         teacher.requires_grad_(False)
         teacher.train(self.teacher_bn_mode == "train")
-        log.info("DD teacher: %s (BN %s mode, %s normaliser %r)", self.teacher_path,
-                 self.teacher_bn_mode, self.teacher_normalization, teacher.normalizer)
+        log.info("DD teacher: %s, %s checkpoint (BN %s mode, %s normaliser %r)", self.teacher_path,
+                 self.teacher_checkpoint, self.teacher_bn_mode, self.teacher_normalization, teacher.normalizer)
         self._teacher = (teacher.to(device=self.device, dtype=self.dtype),)
         return teacher
 

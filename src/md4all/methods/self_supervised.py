@@ -15,7 +15,7 @@ from torch import Tensor, nn
 from typing_extensions import override
 
 from md4all.data import keys
-from md4all.eval.metrics import DepthMetrics
+from md4all.eval.metrics import DepthMetrics, flip_post_process
 from md4all.geometry.pose import invert_pose
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.models.depth_net import DepthNet
@@ -104,7 +104,8 @@ class DepthMethod(L.LightningModule):
         self.flip_probability = flip_probability
 
     def init_evaluation(self, min_depth: float, max_depth: float, sample_images_per_condition: int,
-                        normalization: Mapping[str, Any] | None = None) -> None:
+                        normalization: Mapping[str, Any] | None = None,
+                        val_flip_post_process: bool = False) -> None:
         """Set up val/test metrics, sample pictures and the test-time normalisation.
 
         Args:
@@ -112,11 +113,16 @@ class DepthMethod(L.LightningModule):
             sample_images_per_condition: pictures per condition written after each evaluation.
             normalization: :class:`InputNormalizer` arguments used instead of the depth net's
                 own at evaluation (ablation A15: ``{mode: dataset}``); ``None``: the net's own.
+            val_flip_post_process: validation also logs the flip post-processed metrics
+                ``val/{group}/{metric}_pp`` (spec §10's ``_pp`` mode, no median scaling).
         """
         self.eval_max_depth = max_depth
         self.sample_images_per_condition = sample_images_per_condition
         self.val_metrics = DepthMetrics(min_depth=min_depth, max_depth=max_depth)
         self.test_metrics = DepthMetrics(min_depth=min_depth, max_depth=max_depth)
+        self.val_metrics_pp = (DepthMetrics(min_depth=min_depth, max_depth=max_depth,
+                                            median_scaling=False)
+                               if val_flip_post_process else None)
         self.test_results: dict[str, float] = {}
         self.eval_normalizer = InputNormalizer(**normalization) if normalization else None
         self._samples: dict[str, list] = {}
@@ -227,11 +233,13 @@ class DepthMethod(L.LightningModule):
 
     @override
     def validation_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
-        self.evaluate_batch(batch, self.val_metrics)
+        self.evaluate_batch(batch, self.val_metrics, self.val_metrics_pp)
 
     @override
     def on_validation_epoch_end(self) -> None:
         self.finish_evaluation(self.val_metrics, "val")
+        if self.val_metrics_pp is not None:
+            self.finish_evaluation(self.val_metrics_pp, "val", suffix="_pp")
 
     @override
     def test_step(self, batch: Mapping[str, Any], batch_idx: int) -> None:
@@ -265,12 +273,18 @@ class DepthMethod(L.LightningModule):
             return self.depth_net(image, conditions)
         return [flip_horizontally(d) for d in self.depth_net(flip_horizontally(image), conditions)]
 
-    def evaluate_batch(self, batch: Mapping[str, Any], metrics: DepthMetrics) -> Tensor:
-        """Update ``metrics`` with the scale-0 depth of the clean key frames -> ``[B,1,H,W]``."""
+    def evaluate_batch(self, batch: Mapping[str, Any], metrics: DepthMetrics,
+                       metrics_pp: DepthMetrics | None = None) -> Tensor:
+        """Update ``metrics`` with the scale-0 depth of the clean key frames and ``metrics_pp``
+        with its flip post-processed depth (spec §10) -> disparity ``[B,1,H,W]``."""
         image = batch[keys.IMAGE][0]
         conditions = list(batch[keys.CONDITION])
         with self.evaluation_normalizer():
             disp = self.depth_net(image, conditions)[0]
+            if metrics_pp is not None:
+                disp_flipped = self.depth_net(flip_horizontally(image), conditions)[0]
+                disp_pp = flip_post_process(disp, flip_horizontally(disp_flipped))
+                metrics_pp.update(1.0 / disp_pp, batch[keys.DEPTH_GT], conditions)
         metrics.update(1.0 / disp, batch[keys.DEPTH_GT], conditions)
         self._collect_samples(image, disp, batch[keys.DEPTH_GT], conditions)
         return disp
@@ -285,11 +299,13 @@ class DepthMethod(L.LightningModule):
                 rgb = (image[i].permute(1, 2, 0).clamp(0, 1) * 255).byte().cpu().numpy()
                 rows.append((rgb, disp[i, 0].float().cpu().numpy(), gt[i, 0].cpu().numpy()))
 
-    def finish_evaluation(self, metrics: DepthMetrics, stage: str) -> dict[str, float]:
-        """Compute, log as ``{stage}/{group}/{metric}``, reset, write the sample grid."""
+    def finish_evaluation(self, metrics: DepthMetrics, stage: str, suffix: str = ""
+                          ) -> dict[str, float]:
+        """Compute, log as ``{stage}/{group}/{metric}{suffix}``, reset, write the sample grid."""
         values = metrics.compute()
         metrics.reset()
-        self.log_dict({f"{stage}/{k}": float(v) for k, v in values.items()}, sync_dist=False)
+        self.log_dict({f"{stage}/{k}{suffix}": float(v) for k, v in values.items()},
+                      sync_dist=False)
         self._write_samples(stage)
         return values
 

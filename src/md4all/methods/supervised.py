@@ -110,6 +110,10 @@ def flip_average_depth(net: AdaBins, image: Tensor, conditions: Sequence[str], m
     return torch.nan_to_num(depth, nan=min_depth, posinf=max_depth, neginf=min_depth)
 
 
+#: The ``pp`` fusions of :class:`Supervised` (see its ``pp_fusion``).
+PP_FUSIONS = ("mean", "ramp")
+
+
 class Supervised(DepthMethod):
     """AdaBins trained on sparse LiDAR GT (SILog + bin Chamfer), md4all-AD through its inputs.
 
@@ -138,6 +142,9 @@ class Supervised(DepthMethod):
         val_flip_average, test_flip_average: flip averaging in validation (AdaBins: no) and
             test (AdaBins' evaluate.py: yes).
         monitor: the metric the best checkpoint is chosen by (kept for the record).
+        pp_fusion: how the evaluation protocol's ``pp`` modes fuse the depth of the image and of
+            its mirror: ``mean`` (AdaBins' own test-time flip, A.8) or ``ramp`` (md4all's
+            Monodepth ramp in disparity space, spec §10; ``profile=official``).
         sample_images_per_condition: pictures per condition written after each evaluation.
         pose_net: must be ``None``; a model config with a pose net (``model=small``) means the
             AdaBins model was not selected (the error says how).
@@ -164,6 +171,7 @@ class Supervised(DepthMethod):
         val_flip_average: bool = False,
         test_flip_average: bool = True,
         monitor: str = "val/all/abs_rel",
+        pp_fusion: str = "mean",
         sample_images_per_condition: int = 2,
         pose_net: nn.Module | None = None,
         pose_temporal_ordering: bool = False,
@@ -176,6 +184,8 @@ class Supervised(DepthMethod):
             raise ValueError(f"{MODEL_HINT} (the model config also defines a pose_net)")
         if lr <= 0 or encoder_lr_factor <= 0:
             raise ValueError(f"lr and encoder_lr_factor must be > 0, got {lr}, {encoder_lr_factor}")
+        if pp_fusion not in PP_FUSIONS:
+            raise ValueError(f"pp_fusion must be one of {PP_FUSIONS}, got {pp_fusion!r}")
         if gradient_clip_norm is not None and gradient_clip_norm <= 0:
             raise ValueError(f"gradient_clip_norm must be > 0 or null, got {gradient_clip_norm}")
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "optimizer",
@@ -188,6 +198,7 @@ class Supervised(DepthMethod):
         self.gradient_clip_norm = gradient_clip_norm
         self.val_flip_average = val_flip_average
         self.test_flip_average = test_flip_average
+        self.pp_fusion = pp_fusion
         self.init_training(optimizer, scheduler, scheduler_interval, flip_probability)
         self.eval_min_depth = eval_min_depth
         self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
@@ -229,13 +240,18 @@ class Supervised(DepthMethod):
                                       self.eval_min_depth, self.eval_max_depth, flip)
 
     @override
-    def evaluate_batch(self, batch: Mapping[str, Any], metrics: DepthMetrics) -> Tensor:
-        """Update ``metrics`` with the depth of the clean key frames -> depth ``[B,1,H,W]``."""
+    def evaluate_batch(self, batch: Mapping[str, Any], metrics: DepthMetrics,
+                       metrics_pp: DepthMetrics | None = None) -> Tensor:
+        """Update ``metrics`` with the depth of the clean key frames and ``metrics_pp`` with
+        AdaBins' flip average of it (the mean of two depths, A.8) -> depth ``[B,1,H,W]``."""
         image = batch[keys.IMAGE][0]
         conditions = list(batch[keys.CONDITION])
         flip = self.test_flip_average if metrics is self.test_metrics else self.val_flip_average
         depth = self.evaluation_depth(image, conditions, flip)
         metrics.update(depth, batch[keys.DEPTH_GT], conditions)
+        if metrics_pp is not None:
+            metrics_pp.update(self.evaluation_depth(image, conditions, True),
+                              batch[keys.DEPTH_GT], conditions)
         self._collect_samples(image, 1.0 / depth, batch[keys.DEPTH_GT], conditions)
         return depth
 
