@@ -4,6 +4,7 @@ Commands:
     synthetic   generate the synthetic world (nuScenes format) into ``--out``
     stats       day/night input statistics of a dataset config for time-dependent normalisation
     robotcar    ``robotcar prepare --root DIR``: RGB, depth/pose GT and filter of Oxford RobotCar
+    check       preflight of a training config: reads every file the run will read, one report
 """
 
 from __future__ import annotations
@@ -143,6 +144,50 @@ def _run_robotcar_prepare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_check(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "check",
+        help="preflight of a training run: every file it reads, teacher, weights, disk",
+        description="Compose the training config as `python -m md4all.train` does and read "
+        "every file the run will read; print one Markdown report. Exit status 0 only when the "
+        "run can start, e.g. `python -m md4all.data check dataset=nuscenes method=dd "
+        "method.teacher=outputs/base`.",
+    )
+    p.add_argument("overrides", nargs="*", help="the run's Hydra overrides, e.g. dataset=nuscenes")
+    p.add_argument("--sample", type=int, default=None, metavar="N",
+                   help="check the files of only N random (seeded) items per split")
+    p.add_argument("--out", type=Path, default=None, help="also write the report here (new file)")
+    p.add_argument("--workers", type=int, default=4, help="threads reading files (default 4)")
+    p.add_argument("--min-free-gb", type=float, default=None,
+                   help="warn below this free space for the outputs (default 10)")
+    p.set_defaults(handler=_run_check)
+
+
+def _run_check(args: argparse.Namespace) -> int:
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from md4all.data.check import MIN_FREE_GB, run_check
+
+    try:
+        if args.sample is not None and args.sample < 1:
+            raise ValueError(f"--sample must be a positive number of items, got {args.sample}")
+        if args.out is not None and args.out.exists():
+            raise FileExistsError(f"--out {args.out} exists; refusing to overwrite it")
+        min_free_gb = MIN_FREE_GB if args.min_free_gb is None else args.min_free_gb
+        result = run_check(args.overrides, sample=args.sample, workers=args.workers,
+                           min_free_gb=min_free_gb)
+        if args.out is not None:
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            with args.out.open("x", encoding="utf-8") as f:  # "x": never overwrite
+                f.write(result.report)
+    except (ValueError, FileExistsError, HydraException, OmegaConfBaseException) as err:
+        print(f"md4all.data: error: {err}", file=sys.stderr)
+        return 2
+    print(result.report, end="")
+    return 0 if result.ready else 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.data",
@@ -153,6 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     _add_synthetic(commands)
     _add_stats(commands)
     _add_robotcar(commands)
+    _add_check(commands)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     return args.handler(args)

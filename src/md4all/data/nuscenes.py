@@ -692,9 +692,23 @@ class NuScenesDepth(torch.utils.data.Dataset):
         """Where the ``condition`` translation of item ``i``'s key frame lives (spec §2.9)."""
         return self.dataroot / "translated" / condition / self.samples[i]["filenames"]["0"]
 
+    def filenames(self, i: int) -> dict[int, str]:
+        """The camera images item ``i`` reads: frame id -> path relative to ``dataroot``."""
+        return {int(fid): name for fid, name in self.samples[i]["filenames"].items()}
+
+    def depth_path(self, i: int) -> Path | None:
+        """The LIDAR_TOP ``.pcd.bin`` of item ``i``'s depth GT (None: its sample has none)."""
+        lidar = self.samples[i]["lidar"]
+        return None if lidar is None else self.dataroot / lidar["filename"]
+
+    @staticmethod
+    def read_points(path: Path) -> np.ndarray:
+        """Read a depth-GT file as ``__getitem__`` does: ``[N,5]`` float32 LiDAR points."""
+        return read_lidar_bin(path)
+
     def __getitem__(self, i: int) -> dict[str, Any]:
         record = self.samples[i]
-        filenames = {int(fid): name for fid, name in record["filenames"].items()}
+        filenames = self.filenames(i)
         K = np.eye(4, dtype=np.float32)
         K[:3, :3] = record["K"]
         if self.image_cache is None:
@@ -719,17 +733,19 @@ class NuScenesDepth(torch.utils.data.Dataset):
             "dataroot": str(self.dataroot),
         }
         if self.load_depth:
-            item[keys.DEPTH_GT] = self._depth(record, original_shape)
+            item[keys.DEPTH_GT] = self._depth(i, original_shape)
         return self.transform(item) if self.transform is not None else item
 
-    def _depth(self, record: Record, image_shape: tuple[int, ...]) -> np.ndarray:
-        lidar = record["lidar"]
-        if lidar is None:
+    def _depth(self, i: int, image_shape: tuple[int, ...]) -> np.ndarray:
+        record = self.samples[i]
+        path = self.depth_path(i)
+        if path is None:
             raise ValueError(
                 f"sample {record['token']} ({record['scene']}) has no {LIDAR} key frame; "
                 "construct the dataset with load_depth=False"
             )
-        points = read_lidar_bin(self.dataroot / lidar["filename"])
+        points = self.read_points(path)
+        lidar = record["lidar"]
         height, width = image_shape[:2]
         return lidar_depth_map(
             points,

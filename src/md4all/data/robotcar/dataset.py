@@ -118,6 +118,7 @@ class RobotCarDepth(torch.utils.data.Dataset):
             )
         self.root = Path(root).expanduser().absolute()
         self.split = split
+        self.conditions = tuple(sorted(set(conditions)))
         self.load_depth = load_depth
         self.sdk_interpolation = sdk_interpolation
         self.transform = transform
@@ -133,9 +134,10 @@ class RobotCarDepth(torch.utils.data.Dataset):
         self.model = model
         self.intrinsics_height = intrinsics_height
         skip = set()
+        filter_file = None
         if use_filter and split == "train":
-            skip = read_filter(prepare.filter_path(self.root, filter_full_image,
-                                                   sdk_interpolation))
+            filter_file = prepare.filter_path(self.root, filter_full_image, sdk_interpolation)
+            skip = read_filter(filter_file)
         self.samples: list[dict[str, Any]] = []
         dropped = 0
         for scene, condition in SCENE_CONDITIONS.items():
@@ -158,6 +160,8 @@ class RobotCarDepth(torch.utils.data.Dataset):
                     )
                 self.samples.append({"scene": scene, "condition": condition, "frames": frames,
                                      "poses": poses.get(key)})
+        # The train filter's effect (static, over-exposed or inconsistent key frames skipped).
+        self.stats = {"filter": str(filter_file) if filter_file else "off", "filtered": dropped}
         counts = Counter(s["condition"] for s in self.samples)
         log.info("RobotCar %s: %d samples %s, %d filtered", split, len(self.samples),
                  dict(counts), dropped)
@@ -180,6 +184,27 @@ class RobotCarDepth(torch.utils.data.Dataset):
         """The condition of every item, in index order (no file access)."""
         return [s["condition"] for s in self.samples]
 
+    @property
+    def dataroot(self) -> Path:
+        """The folder the ``FILENAME`` entries are relative to (it holds ``translated/``)."""
+        return self.root
+
+    def filenames(self, i: int) -> dict[int, str]:
+        """The prepared RGB images item ``i`` reads: frame id -> path relative to ``root``."""
+        sample = self.samples[i]
+        return {fid: prepare.rgb_relpath(sample["scene"], t) for fid, t in sample["frames"].items()}
+
+    def depth_path(self, i: int) -> Path:
+        """The ``.pcd.bin`` depth cloud of item ``i``'s key frame (written by ``prepare``)."""
+        sample = self.samples[i]
+        folder = prepare.depth_dir(self.root, sample["scene"], self.sdk_interpolation)
+        return folder / f"{sample['frames'][0]}.pcd.bin"
+
+    @staticmethod
+    def read_points(path: Path) -> np.ndarray:
+        """Read a depth-GT file as ``__getitem__`` does: ``[3,N]`` float32 camera-frame points."""
+        return laser.read_pointcloud(path)
+
     def translated_path(self, i: int, condition: str) -> Path:
         """Where the ``condition`` translation of item ``i``'s key frame lives."""
         sample = self.samples[i]
@@ -201,8 +226,7 @@ class RobotCarDepth(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         sample = self.samples[i]
-        filenames = {fid: prepare.rgb_relpath(sample["scene"], t)
-                     for fid, t in sample["frames"].items()}
+        filenames = self.filenames(i)
         if self.image_cache is None:
             full = {fid: read_image(self.root / name) for fid, name in filenames.items()}
             height, width = full[0].shape[:2]
@@ -230,12 +254,11 @@ class RobotCarDepth(torch.utils.data.Dataset):
             item[keys.POSE_GT] = {fid: self.pose_gt(sample["poses"], fid)
                                   for fid in self.frame_ids if fid != 0}
         if self.load_depth:
-            item[keys.DEPTH_GT] = self.depth(sample, (height, width))[:, :rows]
+            item[keys.DEPTH_GT] = self.depth(i, (height, width))[:, :rows]
         return self.transform(item) if self.transform is not None else item
 
-    def depth(self, sample: dict[str, Any], image_size: tuple[int, int]) -> np.ndarray:
-        """``[1,H,W]`` float32 depth GT of the full image (before the crop)."""
-        folder = prepare.depth_dir(self.root, sample["scene"], self.sdk_interpolation)
-        points = laser.read_pointcloud(folder / f"{sample['frames'][0]}.pcd.bin")
+    def depth(self, i: int, image_size: tuple[int, int]) -> np.ndarray:
+        """``[1,H,W]`` float32 depth GT of item ``i``'s full image (before the crop)."""
+        points = self.read_points(self.depth_path(i))
         uv, depth = camera.project(points, self.model, image_size)
         return camera.depth_image(uv, depth, image_size)

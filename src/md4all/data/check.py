@@ -1,0 +1,657 @@
+"""Preflight check of a training run: ``python -m md4all.data check <train overrides>``.
+
+Before a multi-day run, find out whether everything it will read is there. :func:`run_check`
+composes ``conf/train.yaml`` with the overrides exactly as ``python -m md4all.train`` does, builds
+the data module's split readers (the run's own code path) and reads, for every item, the files
+the reader and the condition mixer would read: key images and context frames (decoded), depth
+GT point clouds and the translations the mixing config asks for. It loads the teacher, the
+encoder's ImageNet weights and a resume checkpoint the way the run does (never executing pickled
+code, never downloading) and measures the free disk space of the outputs folder.
+
+The result is one Markdown report ending in ``ready: the run can start`` or
+``NOT ready: <n> problems``. A problem is anything that stops the run: a missing or undecodable
+file of a split the run reads, a reader that cannot index its split, an unloadable checkpoint.
+A missing translation is a problem only when the mixing needs it and ``mixing.on_missing`` is
+not ``skip``; the test split's files only when ``test_after_fit`` is set. Otherwise they are
+listed as warnings.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import random
+import shutil
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+from urllib.parse import urlparse
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from md4all.data.conditions import DAY_CLEAR, FRAME_CONDITIONS, NIGHT_CLEAR, groups_of
+from md4all.data.io import read_image
+from md4all.data.mixing import translated_path
+
+MIN_FREE_GB = 10.0  # warn when the outputs folder's disk has less free space
+SHOWN = 5  # paths listed per kind of problem
+MISSING = "file does not exist"
+SPLITS = ("train", "val", "test")
+KEY_IMAGE, CONTEXT, DEPTH = "key image", "context frame", "depth GT"
+TRANSLATION = "translation"  # kinds "translation <condition>", "translation <condition> (context)"
+
+# The 13 tables of a nuScenes release (md4all's reader reads 7 of them: nuscenes.TABLES).
+DEVKIT_TABLES = (
+    "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
+    "sample_annotation", "sample_data", "scene", "sensor", "visibility",
+)  # fmt: skip
+
+
+class PaperSplit(NamedTuple):
+    """Frame counts the paper states for a split, per condition group (``all``: every frame,
+    comparable only when the split reads exactly ``conditions``)."""
+
+    conditions: tuple[str, ...]
+    counts: dict[str, int]
+
+
+# Paper §4 / spec §2.2, §3.3; splits not listed (nuScenes test, RobotCar val) are not stated.
+# The paper's nuScenes val groups sum to 6139, not the 6019 it prints for all of them.
+PAPER: dict[str, dict[str, PaperSplit]] = {
+    "nuscenes": {
+        "train": PaperSplit((DAY_CLEAR,), {DAY_CLEAR: 15129, "all": 15129}),
+        "val": PaperSplit(FRAME_CONDITIONS,
+                          {DAY_CLEAR: 4449, "day-rain": 1088, "night": 602, "all": 6019}),
+    },
+    "robotcar": {
+        "train": PaperSplit((DAY_CLEAR,), {DAY_CLEAR: 16563, "all": 16563}),
+        "test": PaperSplit((DAY_CLEAR, NIGHT_CLEAR), {"night": 709, "all": 1411}),
+    },
+}
+# Spec §9: a nuScenes epoch is 2 x 15129 = 30258 items, 1892 steps of 16 (the authors keep the
+# last partial batch).
+PAPER_EPOCH: dict[str, tuple[int, int]] = {"nuscenes": (30258, 1892)}
+
+
+class CheckError(Exception):
+    """The check itself cannot run (bad arguments); not a finding about the data."""
+
+
+@dataclass(frozen=True)
+class FileTask:
+    """One file a run reads with ``read`` (which raises ``OSError`` / ``ValueError`` if it
+    cannot)."""
+
+    split: str
+    kind: str
+    path: Path
+    read: Callable[[Path], object]
+
+
+@dataclass
+class SplitState:
+    """What the check learnt about one split."""
+
+    name: str
+    read_by_run: bool
+    items: int = 0
+    conditions: tuple[str, ...] = ()
+    per_condition: Counter[str] = field(default_factory=Counter)
+    stats: dict[str, Any] = field(default_factory=dict)
+    error: str | None = None
+
+
+@dataclass
+class Finding:
+    """The outcome of one kind of file in one split."""
+
+    checked: int = 0
+    missing: list[Path] = field(default_factory=list)
+    bad: list[tuple[Path, str]] = field(default_factory=list)
+
+
+@dataclass
+class Issues:
+    """Problems (the run cannot start) and warnings (it can), one line each. A line about files
+    counts each distinct file once (a file can be one item's key frame and another's context)."""
+
+    problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    files: set[Path] = field(default_factory=set)
+    others: int = 0
+
+    def add(self, message: str, problem: bool, files: Iterable[Path] | None = None) -> None:
+        if not problem:
+            self.warnings.append(message)
+            return
+        self.problems.append(message)
+        if files is None:
+            self.others += 1
+        else:
+            self.files.update(files)
+
+    @property
+    def count(self) -> int:
+        """The number of problems: distinct files plus other problems."""
+        return len(self.files) + self.others
+
+
+@dataclass
+class CheckResult:
+    """The Markdown report and the number of problems (0: the run can start)."""
+
+    report: str
+    problems: int
+
+    @property
+    def ready(self) -> bool:
+        return self.problems == 0
+
+
+# --------------------------------------------------------------------------------------------
+# Reading the files
+# --------------------------------------------------------------------------------------------
+
+
+def file_reason(read: Callable[[Path], object], path: Path) -> str | None:
+    """None when ``read(path)`` succeeds, :data:`MISSING` for no file, else why it fails."""
+    if not path.is_file():
+        return MISSING
+    try:
+        read(path)
+    except (OSError, ValueError) as err:
+        return getattr(err, "reason", None) or str(err)
+    return None
+
+
+def read_translation(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """Read a translated image as the mixer does; it must be stored at ``size`` = (H, W)."""
+    image = read_image(path)
+    if image.shape[:2] != tuple(size):
+        raise ValueError(f"is {image.shape[1]}x{image.shape[0]}, expected the network size "
+                         f"{size[1]}x{size[0]} (translations are stored resized)")
+    return image
+
+
+def no_depth_record(path: Path) -> None:
+    """The ``read`` of a key frame whose depth GT the tables do not name."""
+    raise ValueError("the tables name no LiDAR key frame for it (no depth GT)")
+
+
+def item_tasks(split: str, reader: Any, i: int, translations: Sequence[str],
+               read_translated: Callable[[Path], object], translate_context: bool
+               ) -> list[FileTask]:
+    """The files item ``i`` of ``reader`` makes a run read (the reader and the mixer).
+
+    Args:
+        translations: the conditions whose translation of this item the mixer may read.
+        read_translated: reads one translation (one object for all items: a file shared by
+            several items is read once).
+        translate_context: the mixer reads the context frames' translations too.
+    """
+    root = Path(reader.dataroot)
+    names = reader.filenames(i)
+    tasks = [FileTask(split, KEY_IMAGE if fid == 0 else CONTEXT, root / name, read_image)
+             for fid, name in sorted(names.items())]
+    if reader.load_depth:
+        path = reader.depth_path(i)
+        tasks.append(FileTask(split, DEPTH, root / names[0], no_depth_record) if path is None
+                     else FileTask(split, DEPTH, path, reader.read_points))
+    for condition in translations:
+        for fid, name in sorted(names.items()):
+            if fid == 0 or translate_context:
+                kind = f"{TRANSLATION} {condition}" + ("" if fid == 0 else " (context)")
+                tasks.append(FileTask(split, kind, translated_path(root, condition, name),
+                                      read_translated))
+    return tasks
+
+
+def run_file_tasks(tasks: Sequence[FileTask], workers: int, progress: bool
+                   ) -> dict[tuple[str, str], Finding]:
+    """Read each distinct (path, read) once, with a progress bar; group by (split, kind)."""
+    jobs = list({(t.path, t.read): t for t in tasks}.values())
+    with ThreadPoolExecutor(max(1, workers)) as pool:  # decoding releases the GIL
+        results = tqdm(pool.map(lambda t: file_reason(t.read, t.path), jobs), total=len(jobs),
+                       desc="md4all check", unit="file", disable=not progress)
+        outcome = {(t.path, t.read): r for t, r in zip(jobs, results, strict=True)}
+    findings: dict[tuple[str, str], Finding] = {}
+    for task in tasks:
+        finding = findings.setdefault((task.split, task.kind), Finding())
+        finding.checked += 1
+        reason = outcome[(task.path, task.read)]
+        if reason == MISSING:
+            finding.missing.append(task.path)
+        elif reason is not None:
+            finding.bad.append((task.path, reason))
+    return findings
+
+
+# --------------------------------------------------------------------------------------------
+# Config and readers
+# --------------------------------------------------------------------------------------------
+
+
+def compose_train_config(overrides: Sequence[str]) -> DictConfig:
+    """``conf/train.yaml`` with ``overrides``, as ``python -m md4all.train`` composes it.
+
+    ``paths.root_dir`` resolves as in a run (``MD4ALL_ROOT``, else the working directory); the
+    run folder, which only a Hydra run creates, is not used by the check.
+    """
+    from hydra import compose, initialize_config_dir
+
+    from md4all.config import conf_dir
+
+    root = os.environ.get("MD4ALL_ROOT") or str(Path.cwd())
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose("train", overrides=[f"paths.root_dir={root}", "paths.run_dir=.",
+                                           *overrides])
+
+
+def reader_args(factory: Callable) -> tuple[Callable, dict[str, Any]]:
+    """The reader class and keyword arguments a split factory (nested partials) binds."""
+    kwargs: dict[str, Any] = {}
+    while isinstance(factory, functools.partial):
+        kwargs = {**factory.keywords, **kwargs}
+        factory = factory.func
+    return factory, kwargs
+
+
+def _sample(n: int, k: int | None, seed: int) -> list[int]:
+    if k is None or k >= n:
+        return list(range(n))
+    return sorted(random.Random(seed).sample(range(n), k))
+
+
+def synthetic_world(prepare: Callable | None) -> tuple[str, str] | None:
+    """``(state, note)`` of the world ``md4all.data.synthetic.ensure_world`` prepares; state is
+    ``complete``, ``absent`` (the run generates it) or ``refused`` (the run cannot). None for
+    any other prepare step."""
+    from md4all.data.synthetic import WorldConfig, ensure_world, is_complete_world
+
+    func, kwargs = reader_args(prepare) if prepare is not None else (None, {})
+    if func is not ensure_world:
+        return None
+    options = {k: v for k, v in kwargs.items() if k not in ("root", "preset", "workers")}
+    root, preset = Path(kwargs["root"]), kwargs.get("preset", "default")
+    if is_complete_world(root, WorldConfig.preset(preset, **options)):
+        return "complete", f"synthetic world (preset {preset}) complete at `{root}`"
+    if root.exists() and not (root.is_dir() and not any(root.iterdir())):  # as generate_world
+        return "refused", (f"`{root}` exists but is not a complete synthetic world of preset "
+                           f"{preset} {options}: the run refuses to overwrite it")
+    return "absent", (f"the synthetic world is not generated yet: the run generates it at "
+                      f"`{root}` first (to check it now: `python -m md4all.data synthetic --out "
+                      f"{root} --preset {preset}`, then check again)")
+
+
+# --------------------------------------------------------------------------------------------
+# Report sections
+# --------------------------------------------------------------------------------------------
+
+
+def _n(value: int | None) -> str:
+    return "—" if value is None else f"{value:,}"
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
+    """A Markdown table (each cell on one line, ``|`` escaped)."""
+    def line(cells: Iterable[Any]) -> str:
+        text = (" ".join(str(cell).split()).replace("|", "\\|") for cell in cells)
+        return "| " + " | ".join(text) + " |"
+
+    return [line(header), "|" + "---|" * len(header), *(line(row) for row in rows)]
+
+
+def _found(path: Path) -> str:
+    return "found" if path.exists() else "**missing**"
+
+
+def _count(folder: Path, pattern: str) -> str:
+    return _n(sum(1 for _ in folder.glob(pattern))) if folder.is_dir() else "**missing**"
+
+
+def nuscenes_layout(factories: dict[str, Callable], translations: Sequence[str]) -> list[str]:
+    """Dataroot, the 13 tables, split files and folders of each nuScenes version read."""
+    from md4all.data import nuscenes
+
+    versions: dict[str, tuple[Any, list[str]]] = {}
+    for split, factory in factories.items():
+        kwargs = reader_args(factory)[1]
+        version = nuscenes.normalize_version(kwargs.get("version", "trainval"))
+        versions.setdefault(version, (kwargs["root"], []))[1].append(split)
+    rows, lines = [], []
+    for version, (root, splits) in versions.items():
+        folders = [f"samples/{nuscenes.CAMERA}", f"sweeps/{nuscenes.CAMERA}",
+                   f"samples/{nuscenes.LIDAR}"]
+        folders += [f"translated/{c}" for c in translations if "train" in splits]
+        name = f"v1.0-{version} ({', '.join(splits)})"
+        try:
+            dataroot = nuscenes.resolve_dataroot(root, version)
+        except nuscenes.DatasetLayoutError as err:
+            lines.append(f"- {name}: **not found**: {str(err).splitlines()[0]}")
+            continue
+        table_dir = dataroot / f"v1.0-{version}"
+        missing = [t for t in DEVKIT_TABLES if not (table_dir / f"{t}.json").is_file()]
+        tables = f"{len(DEVKIT_TABLES) - len(missing)}/{len(DEVKIT_TABLES)}"
+        if missing:
+            read = [t for t in missing if t in nuscenes.TABLES]
+            tables += (f" (missing {', '.join(missing)}; md4all reads "
+                       f"{', '.join(read) if read else 'none of them'})")
+        splits_file = "`splits.json`" if (table_dir / nuscenes.SPLITS_FILE).is_file() \
+            else "official"
+        rows.append((name, f"`{dataroot}`", tables, splits_file,
+                     _found(table_dir / nuscenes.DYNAMIC_FILE),
+                     ", ".join(f"{f} {_found(dataroot / f)}" for f in folders)))
+    header = ("version (splits)", "dataroot", "tables", "splits", nuscenes.DYNAMIC_FILE,
+              "folders")
+    return (_table(header, rows) if rows else []) + lines
+
+
+def robotcar_layout(factories: dict[str, Callable], translations: Sequence[str]) -> list[str]:
+    """Scenes, split files and the folders ``robotcar prepare`` writes."""
+    from md4all.data.robotcar import formats, prepare
+    from md4all.data.robotcar.dataset import SCENE_CONDITIONS
+
+    kwargs = reader_args(next(iter(factories.values())))[1]
+    root = Path(kwargs["root"]).expanduser().absolute()
+    sdk = bool(kwargs.get("sdk_interpolation", False))
+    full = bool(kwargs.get("filter_full_image", False))
+    rows = []
+    for scene, condition in SCENE_CONDITIONS.items():
+        translated = [f"{c}: {_count(root / 'translated' / c / scene / prepare.RGB_DIR, '*.png')}"
+                      for c in translations if "train" in prepare.SCENE_MODES[scene]]
+        rows.append((f"{scene} ({condition})", _found(root / scene),
+                     ", ".join(f"{mode} {_found(formats.split_path(root, scene, mode))}"
+                               for mode in prepare.SCENE_MODES[scene]),
+                     _count(root / scene / prepare.RGB_DIR, "*.png"),
+                     _count(prepare.depth_dir(root, scene, sdk), "*.pcd.bin"),
+                     _found(prepare.poses_path(root, scene, sdk)), ", ".join(translated) or "—"))
+    header = ("scene", "folder", "split files", f"{prepare.RGB_DIR} images", "depth GT files",
+              "pose GT", "translated images")
+    model = root / "models" / f"{formats.CAMERA_MODEL}.txt"
+    train_filter = prepare.filter_path(root, full, sdk)
+    return [*_table(header, rows), "",
+            f"- train filter `{train_filter}`: {_found(train_filter)}",
+            f"- camera model `{model}`: {_found(model)}"]
+
+
+def counts_section(dataset: str, states: dict[str, SplitState], sampled: bool) -> list[str]:
+    """Key frames per split and condition, beside the paper's counts."""
+    rows = []
+    for state in states.values():
+        if state.error is not None:
+            continue
+        paper = PAPER.get(dataset, {}).get(state.name)
+        stated = paper.counts if paper else {}
+        for group in (*state.conditions, *(g for g in ("night",) if g in stated)):
+            n = (state.per_condition[group] if group in FRAME_CONDITIONS else
+                 sum(c for cond, c in state.per_condition.items() if group in groups_of(cond)))
+            rows.append((state.name, group, _n(n), _n(stated.get(group))))
+        comparable = paper is not None and set(paper.conditions) == set(state.conditions)
+        rows.append((state.name, "**all**", _n(state.items),
+                     _n(stated.get("all") if comparable else None)))
+    lines = _table(("split", "condition", "key frames", "paper"), rows)
+    if sampled:
+        lines += ["", "The key-frame counts are the full index; the files below cover the sample."]
+    return lines
+
+
+def epoch_line(dataset: str, train: SplitState, datamodule: Any, cfg: DictConfig) -> str:
+    """Items and optimiser steps of one training epoch (one device), beside the spec's."""
+    from md4all.data.sampling import EpochSampler
+
+    repeat, batch = int(datamodule.repeat), int(datamodule.batch_size)
+    items = train.items * repeat
+    sampler = EpochSampler(items, seed=0, drop_last=True, batch_size=batch)
+    steps = math.ceil(len(sampler) / batch)
+    line = (f"One epoch = {_n(train.items)} train key frames x {repeat} "
+            f"(`dataset.datamodule.repeat`, the authors' TRAINING.REPEAT) = {_n(items)} items; "
+            f"batch {batch} -> {_n(steps)} steps on one device (the last partial batch is "
+            f"dropped)")
+    if dataset in PAPER_EPOCH:
+        paper_items, paper_steps = PAPER_EPOCH[dataset]
+        line += f"; paper: {_n(paper_items)} items, {_n(paper_steps)} steps"
+    epochs = OmegaConf.select(cfg, "trainer.max_epochs")
+    if isinstance(epochs, int) and epochs > 0:
+        line += f". `trainer.max_epochs={epochs}`: {_n(steps * epochs)} steps"
+    max_steps = OmegaConf.select(cfg, "trainer.max_steps")
+    if isinstance(max_steps, int) and max_steps > 0:
+        line += f" (`trainer.max_steps={max_steps}` stops earlier if smaller)"
+    return line + "."
+
+
+def filter_rows(states: dict[str, SplitState]) -> list[str]:
+    """What the static / train filters drop, per split."""
+    rows = []
+    for state in states.values():
+        stats = state.stats
+        if "dropped_static" in stats:  # nuScenes reader
+            rows.append((state.name, stats["static_filter"], _n(stats["dropped_static"]),
+                         _n(stats["dropped_context"])))
+        elif "filtered" in stats:  # RobotCar reader
+            name = stats["filter"] if stats["filter"] == "off" else f"`{stats['filter']}`"
+            rows.append((state.name, name, _n(stats["filtered"]), "—"))
+    header = ("split", "static filter", "key frames dropped", "dropped: no context frame")
+    return _table(header, rows) if rows else ["(the readers report no filter counts)"]
+
+
+def _loads(load: Callable[[], str], what: str, issues: Issues) -> str:
+    """``load()``'s description of a loadable file, or the error (a problem)."""
+    try:
+        return f"loadable: {load()}"
+    except (OSError, ValueError) as err:
+        issues.add(f"{what} not loadable: {err}", True)
+        return f"**not loadable**: {err}"
+
+
+def check_checkpoints(cfg: DictConfig, issues: Issues) -> list[str]:
+    """The teacher, the encoder's ImageNet weights and a resume checkpoint, loaded as the run
+    loads them (``weights_only=True``: pickled code is refused, never run; nothing downloaded)."""
+    import torch
+
+    from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
+    from md4all.methods.build import resolve_checkpoint
+    from md4all.models.weights import load_state_dict_source
+
+    def teacher() -> str:
+        path = resolve_checkpoint(cfg.method.teacher)
+        state = validate_checkpoint(path, "method.teacher", require=("state_dict",))
+        return f"`{path}` ({len(state['state_dict'])} tensors)"
+
+    def weights(source: str | Path) -> str:
+        return f"{len(load_state_dict_source(source))} tensors"
+
+    def resume() -> str:
+        validate_checkpoint(cfg.ckpt_path, "ckpt_path", require=RESUME_KEYS)
+        return "a full Lightning checkpoint"
+
+    rows = []
+    if "teacher" in cfg.method.keys():  # `in` is False for a missing (???) value
+        if OmegaConf.is_missing(cfg.method, "teacher") or cfg.method.teacher is None:
+            status = "**not set**: set method.teacher=<baseline run folder or .ckpt>"
+            issues.add("method.teacher is not set (this method distils a baseline)", True)
+        else:
+            status = _loads(teacher, "teacher", issues)
+        rows.append(("teacher", f"`method.teacher={OmegaConf.select(cfg, 'method.teacher')}`",
+                     status))
+    source = OmegaConf.select(cfg, "model.encoder.weights")
+    url = urlparse(str(source or ""))
+    if not source:
+        status = "none (random initialisation)"
+    elif url.scheme in ("http", "https"):
+        cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(url.path).name
+        if cached.is_file():
+            status = f"in torch's hub cache `{cached}`, " + _loads(
+                functools.partial(weights, cached), "encoder weights", issues)
+        else:
+            status = f"not in torch's hub cache (`{cached}`): the run downloads it from {source}"
+            issues.add(f"the run downloads the encoder weights from {source}", False)
+    else:
+        status = _loads(functools.partial(weights, source), "encoder weights", issues)
+    rows.append(("encoder ImageNet weights", f"`model.encoder.weights={source or 'null'}`",
+                 status))
+    if cfg.get("ckpt_path"):
+        rows.append(("resume", f"`ckpt_path={cfg.ckpt_path}`",
+                     _loads(resume, "resume checkpoint", issues)))
+    return _table(("what", "config", "status"), rows)
+
+
+def disk_line(output_dir: Path, min_free_gb: float, issues: Issues) -> str:
+    """Free space of the disk that will hold ``output_dir`` (its nearest existing parent)."""
+    folder = output_dir.expanduser().absolute()
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    free = shutil.disk_usage(folder).free / 1e9
+    line = f"outputs `{output_dir}` (`paths.output_dir`): {free:,.1f} GB free"
+    if free < min_free_gb:
+        issues.add(f"only {free:.1f} GB free for the outputs (< {min_free_gb:g} GB)", False)
+        line += f" — **warning: below {min_free_gb:g} GB**"
+    return line
+
+
+def findings_section(findings: dict[tuple[str, str], Finding], states: dict[str, SplitState],
+                     skip_translations: bool, issues: Issues) -> list[str]:
+    """The table of files read, and one issue per split, kind and outcome (every file counts)."""
+    def order(key: tuple[str, str]) -> tuple[int, int, str]:
+        split, kind = key
+        return SPLITS.index(split), {KEY_IMAGE: 0, CONTEXT: 1, DEPTH: 2}.get(kind, 3), kind
+
+    rows = []
+    for (split, kind), finding in sorted(findings.items(), key=lambda entry: order(entry[0])):
+        rows.append((split, kind, _n(finding.checked), _n(len(finding.missing)),
+                     _n(len(finding.bad))))
+        read = states[split].read_by_run
+        skippable = kind.startswith(TRANSLATION) and skip_translations
+        outcomes = (("missing", [(path, "") for path in finding.missing], read and not skippable),
+                    ("undecodable" if kind != DEPTH else "unreadable", finding.bad, read))
+        for what, entries, problem in outcomes:
+            if not entries:
+                continue
+            listed = "; ".join(f"`{path}`" + (f" ({why})" if why else "")
+                               for path, why in entries[:SHOWN])
+            if len(entries) > SHOWN:
+                listed += f" and {len(entries) - SHOWN} more"
+            note = ""
+            if not read:
+                note = " (not read by this run)"
+            elif not problem:
+                note = " (`mixing.on_missing=skip`: the run feeds the easy frame instead)"
+            issues.add(f"{split}, {kind}: {len(entries)} {what}{note}: {listed}", problem,
+                       files=[path for path, _ in entries])
+    return _table(("split", "files", "checked", "missing", "undecodable"), rows)
+
+
+# --------------------------------------------------------------------------------------------
+# The check
+# --------------------------------------------------------------------------------------------
+
+
+def index_splits(datamodule: Any, test_read: bool, sample: int | None, seed: int,
+                 issues: Issues) -> tuple[dict[str, SplitState], list[FileTask]]:
+    """Build each split's reader as the run does and list the files its items read."""
+    mixer = datamodule.mixer if datamodule.mixer is not None and datamodule.mixer.enabled else None
+    read_translated = functools.partial(read_translation,
+                                        size=(datamodule.height, datamodule.width))
+    states: dict[str, SplitState] = {}
+    tasks: list[FileTask] = []
+    for split, factory in datamodule.factories.items():
+        if factory is None:
+            continue
+        state = states[split] = SplitState(split, read_by_run=split != "test" or test_read)
+        try:
+            reader = datamodule.dataset(split)
+        except (OSError, ValueError) as err:
+            state.error = f"{type(err).__name__}: {err}"
+            note = "" if state.read_by_run else " (not read by this run)"
+            issues.add(f"{split}: the reader cannot index the split{note}: {state.error}",
+                       state.read_by_run)
+            continue
+        conditions = reader.conditions_of_items()
+        state.items, state.conditions = len(reader), tuple(reader.conditions)
+        state.per_condition = Counter(conditions)
+        state.stats = dict(getattr(reader, "stats", {}))
+        if state.stats.get("scenes_missing_from_tables"):
+            issues.add(f"{split}: {state.stats['scenes_missing_from_tables']} scenes of the "
+                       "official split are not in the tables", False)
+        for i in _sample(len(reader), sample, seed):
+            mixed = (split == "train" and mixer is not None
+                     and conditions[i] == mixer.source_condition)
+            tasks += item_tasks(split, reader, i, mixer.conditions if mixed else (),
+                                read_translated, bool(mixed and mixer.translates_context))
+    return states, tasks
+
+
+def run_check(overrides: Sequence[str], sample: int | None = None, workers: int = 4,
+              min_free_gb: float = MIN_FREE_GB, progress: bool = True) -> CheckResult:
+    """Check everything the training run ``python -m md4all.train <overrides>`` will read.
+
+    Args:
+        overrides: the run's Hydra overrides (``dataset=nuscenes``, ``method=dd`` ...).
+        sample: check the files of only this many random items per split (seeded by ``seed``).
+        workers: threads that read the files.
+        min_free_gb: warn when the outputs folder's disk has less free space.
+        progress: show a progress bar (stderr).
+
+    Raises:
+        hydra / omegaconf errors when the overrides do not compose or instantiate.
+    """
+    from hydra.utils import instantiate
+
+    from md4all.data.robotcar.dataset import RobotCarDepth
+
+    cfg = compose_train_config(overrides)
+    datamodule = instantiate(cfg.dataset.datamodule)
+    dataset = str(OmegaConf.select(cfg, "dataset.name") or "?")
+    mixer = datamodule.mixer if datamodule.mixer is not None and datamodule.mixer.enabled else None
+    translations = list(mixer.conditions) if mixer else []
+    factories = {s: f for s, f in datamodule.factories.items() if f is not None}
+    test_read = bool(cfg.get("test_after_fit"))
+    issues = Issues()
+
+    out = ["# md4all preflight check", "", f"`python -m md4all.train {' '.join(overrides)}`", ""]
+    if sample is not None:
+        out += [f"**Sampled:** the files of {sample} random items per split (seed {cfg.seed}). "
+                "Run without `--sample` for the full check.", ""]
+    out += ["## Dataset", "",
+            f"`dataset={dataset}`, root `{OmegaConf.select(cfg, 'dataset.root')}`", ""]
+    world = synthetic_world(datamodule.prepare)
+    if world is not None:
+        if world[0] != "complete":
+            issues.add(world[1], world[0] == "refused")
+        out += [f"- {world[1]}", ""]
+    states: dict[str, SplitState] = {}
+    if world is None or world[0] == "complete":
+        reader_class = reader_args(next(iter(factories.values())))[0] if factories else None
+        robotcar = isinstance(reader_class, type) and issubclass(reader_class, RobotCarDepth)
+        out += (robotcar_layout if robotcar else nuscenes_layout)(factories, translations)
+        states, tasks = index_splits(datamodule, test_read, sample, int(cfg.seed), issues)
+        findings = run_file_tasks(tasks, workers, progress)
+        out += ["", "## Key frames", "", *counts_section(dataset, states, sample is not None)]
+        if "train" in states and states["train"].error is None:
+            out += ["", epoch_line(dataset, states["train"], datamodule, cfg)]
+        out += ["", "## Filters", "", *filter_rows(states), "", "## Files read", ""]
+        if mixer is not None:
+            out += [f"Mixing: translations {', '.join(translations)} of the "
+                    f"{mixer.source_condition} "
+                    f"train key frames (x = {mixer.x:.2f}, `mixing.on_missing="
+                    f"{mixer.on_missing}`" + (", context frames too" if mixer.translates_context
+                                              else "") + ").", ""]
+        if "test" in states and not test_read:
+            out += ["The test split is not read by this run (`test_after_fit=false`): its "
+                    "findings are warnings.", ""]
+        out += findings_section(findings, states, bool(mixer and mixer.on_missing == "skip"),
+                                issues)
+    out += ["", "## Checkpoints", "", *check_checkpoints(cfg, issues)]
+    out += ["", "## Disk", "", disk_line(Path(cfg.paths.output_dir), min_free_gb, issues)]
+    if issues.problems:
+        out += ["", "## Problems", "", *(f"- {p}" for p in issues.problems)]
+    if issues.warnings:
+        out += ["", "## Warnings", "", *(f"- {w}" for w in issues.warnings)]
+    out += ["", "ready: the run can start" if issues.count == 0
+            else f"NOT ready: {issues.count} problems"]
+    return CheckResult("\n".join(out) + "\n", issues.count)
