@@ -1,6 +1,7 @@
-# Corrected behaviour where the authors' code has a quirk (spec §15). profile=official reproduces
-# their code instead, so their checkpoints evaluate to the published numbers. Every key can also
-# be set on its own (e.g. profile.intrinsics=first).
+# The profile switches (spec §15): corrected behaviour, except distillation_space, which keeps
+# the authors' (README "Known deviations": every quirk and what each profile does).
+# profile=official reproduces their code instead, so their checkpoints evaluate to the published
+# numbers. Every key can also be set on its own (e.g. profile.intrinsics=first).
 name: default
 intrinsics: per_sample          # Q1 nuScenes K: per-sample calibration (official: first)
 lidar_collision: nearest        # Q16 nuScenes GT pixel collisions: z-buffer (official: last)
