@@ -259,3 +259,27 @@ def test_synthetic_world_counts_and_absent_world(tiny_world: Path, tmp_path: Pat
     code, report = _check(capsys, *base, f"dataset.root={tmp_path / 'none'}")
     assert code == 0 and "the synthetic world is not generated yet" in report
     assert "## Key frames" not in report and not (tmp_path / "none").exists()
+
+
+def test_imagenet_files_are_checked_per_family(nus: tuple[Path, dict[str, Any]], tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """The default real-data weights: the used URL not cached is a warning (the run downloads
+    it); a local file named for the other family is checked against that family (a problem)."""
+    from md4all.models.resnet import ResNetEncoder
+
+    root, _ = nus
+    resnet = tmp_path / "resnet18.pth"
+    torch.save(ResNetEncoder(18).encoder.state_dict(), resnet)
+    args = [a for a in _nus_args(root) if a != "model.encoder.weights=null"]
+    code, report = _check(capsys, *args, "--sample", "1")
+    assert code == 0, report
+    used = _row(report, "encoder ImageNet weights")
+    assert used[1].startswith("`weights.resnet18=https://") and "the run downloads" in used[2]
+    swapped_file = tmp_path / "b5.pth"  # a ResNet file named for the EfficientNet family
+    swapped_file.write_bytes(resnet.read_bytes())
+    code, report = _check(capsys, *args, f"weights.resnet18={resnet}",
+                          f"weights.efficientnet_b5_ap={swapped_file}", "--sample", "1")
+    assert code == 1 and report.rstrip().endswith("NOT ready: 1 problems")
+    assert "fits the resnet18 encoder" in _row(report, "encoder ImageNet weights")[2]
+    swapped = _row(report, "efficientnet_b5_ap ImageNet weights (not used)")
+    assert "**not loadable**" in swapped[2] and "tf_efficientnet_b5_ap-9e82fae8.pth" in swapped[2]

@@ -29,7 +29,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
-from urllib.parse import urlparse
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -449,22 +448,42 @@ def _loads(load: Callable[[], str], what: str, issues: Issues) -> str:
         return f"**not loadable**: {err}"
 
 
+def encoder_status(key: str, family: str | None, source: str | None, issues: Issues) -> str:
+    """A weight file checked as the run checks it (its family's architecture, its SHA-256
+    name); a URL only in torch's hub cache (the run downloads it: a warning)."""
+    from md4all.models.pretrained import check_family_file, is_url
+    from md4all.models.weights import cached_url_path, load_state_dict_source
+
+    def check(path: str) -> str:
+        if family is None:
+            return f"{len(load_state_dict_source(path))} tensors"
+        check_family_file(family, path, key)
+        return f"fits the {family} encoder"
+
+    if not source:
+        return "none (random initialisation)"
+    if not is_url(str(source)):
+        return _loads(functools.partial(check, str(source)), "encoder weights", issues)
+    cached = cached_url_path(str(source))
+    if cached.is_file():
+        return f"in torch's hub cache `{cached}`, " + _loads(
+            functools.partial(check, str(cached)), "encoder weights", issues)
+    issues.add(f"the run downloads {key} from {source}", False)
+    return f"not in torch's hub cache (`{cached}`): the run downloads it from {source}"
+
+
 def check_checkpoints(cfg: DictConfig, issues: Issues) -> list[str]:
     """The teacher, the encoder's ImageNet weights and a resume checkpoint, loaded as the run
     loads them (``weights_only=True``: pickled code is refused, never run; nothing downloaded)."""
-    import torch
 
     from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
     from md4all.methods.build import resolve_checkpoint
-    from md4all.models.weights import load_state_dict_source
+    from md4all.models.pretrained import is_url
 
     def teacher() -> str:
-        path = resolve_checkpoint(cfg.method.teacher)
+        path = resolve_checkpoint(cfg.method.teacher, cfg.method.get("teacher_checkpoint", "last"))
         state = validate_checkpoint(path, "method.teacher", require=("state_dict",))
         return f"`{path}` ({len(state['state_dict'])} tensors)"
-
-    def weights(source: str | Path) -> str:
-        return f"{len(load_state_dict_source(source))} tensors"
 
     def resume() -> str:
         validate_checkpoint(cfg.ckpt_path, "ckpt_path", require=RESUME_KEYS)
@@ -479,22 +498,18 @@ def check_checkpoints(cfg: DictConfig, issues: Issues) -> list[str]:
             status = _loads(teacher, "teacher", issues)
         rows.append(("teacher", f"`method.teacher={OmegaConf.select(cfg, 'method.teacher')}`",
                      status))
-    source = OmegaConf.select(cfg, "model.encoder.weights")
-    url = urlparse(str(source or ""))
-    if not source:
-        status = "none (random initialisation)"
-    elif url.scheme in ("http", "https"):
-        cached = Path(torch.hub.get_dir()) / "checkpoints" / Path(url.path).name
-        if cached.is_file():
-            status = f"in torch's hub cache `{cached}`, " + _loads(
-                functools.partial(weights, cached), "encoder weights", issues)
-        else:
-            status = f"not in torch's hub cache (`{cached}`): the run downloads it from {source}"
-            issues.add(f"the run downloads the encoder weights from {source}", False)
-    else:
-        status = _loads(functools.partial(weights, source), "encoder weights", issues)
-    rows.append(("encoder ImageNet weights", f"`model.encoder.weights={source or 'null'}`",
-                 status))
+    families = OmegaConf.to_container(cfg.weights, resolve=True) if "weights" in cfg else {}
+    used = OmegaConf.select(cfg, "model.encoder.weights")
+    sources = {f"weights.{family}": (family, source) for family, source in families.items()}
+    if used not in families.values():  # model.encoder.weights set on its own
+        sources["model.encoder.weights"] = (None, used)
+    for key, (family, source) in sources.items():
+        if source == used:
+            rows.append(("encoder ImageNet weights", f"`{key}={source or 'null'}`",
+                         encoder_status(key, family, source, issues)))
+        elif source and not is_url(str(source)):  # the run checks every local family file
+            rows.append((f"{family} ImageNet weights (not used)", f"`{key}={source}`",
+                         encoder_status(key, family, source, issues)))
     if cfg.get("ckpt_path"):
         rows.append(("resume", f"`ckpt_path={cfg.ckpt_path}`",
                      _loads(resume, "resume checkpoint", issues)))
