@@ -67,14 +67,14 @@ def test_utilization_sampler_averages_its_samples() -> None:
     assert silent.mean is None
 
 
-def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
     import torch
 
     from md4all.bench import main
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    with pytest.raises(SystemExit, match="no CUDA device"):
-        main(["--device", "cuda", "--batch", "2", "--height", "64", "--width", "128"])
+    assert main(["--device", "cuda", "--batch", "2", "--height", "64", "--width", "128"]) == 2
+    assert "md4all.bench: error: --device cuda but no CUDA device" in capsys.readouterr().err
 
 
 @pytest.mark.gpu

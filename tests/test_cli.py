@@ -3,31 +3,24 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from helpers import run_module
 
 FAST = ["dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
         "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
         "trainer.log_every_n_steps=1"]
 
 
-def _run(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="2", WANDB_MODE="offline")
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=600)
-
-
 @pytest.fixture(scope="module")
 def trained_run(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     data_dir = tiny_world.parents[1]
     run_dir = tmp_path_factory.mktemp("runs") / "train"
-    out = _run("md4all.train", "method=baseline", "dataset=synthetic", *FAST,
-               f"paths.data_dir={data_dir}", "trainer.max_steps=2",
-               "trainer.val_check_interval=2", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
+    out = run_module("md4all.train", "method=baseline", "dataset=synthetic", *FAST,
+                     f"paths.data_dir={data_dir}", "trainer.max_steps=2",
+                     "trainer.val_check_interval=2", f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return run_dir
 
@@ -43,9 +36,9 @@ def test_train_writes_the_run_folder(trained_run: Path) -> None:
 
 def test_evaluate_writes_metrics(trained_run: Path, tiny_world: Path) -> None:
     eval_dir = trained_run.parent / "evaluate"
-    out = _run("md4all.evaluate", f"checkpoint={trained_run}", "dataset=synthetic", *FAST,
-               f"paths.data_dir={tiny_world.parents[1]}", "split=val", "reference_constant=true",
-               f"hydra.run.dir={eval_dir}", cwd=trained_run.parent)
+    out = run_module("md4all.evaluate", f"checkpoint={trained_run}", "dataset=synthetic", *FAST,
+                     f"paths.data_dir={tiny_world.parents[1]}", "split=val", "reference_constant=true",
+                     f"hydra.run.dir={eval_dir}", cwd=trained_run.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     metrics = json.loads((eval_dir / "metrics.json").read_text())
     for group in ("day-clear", "night", "day-rain", "night-rain", "all"):
@@ -57,10 +50,10 @@ def test_evaluate_writes_metrics(trained_run: Path, tiny_world: Path) -> None:
 
 def test_resume_from_last_checkpoint(trained_run: Path, tiny_world: Path) -> None:
     run_dir = trained_run.parent / "resumed"
-    out = _run("md4all.train", "dataset=synthetic", *FAST, f"paths.data_dir={tiny_world.parents[1]}",
-               "trainer.max_steps=3", "trainer.val_check_interval=3",
-               f"ckpt_path={trained_run / 'checkpoints' / 'last.ckpt'}", f"hydra.run.dir={run_dir}",
-               cwd=trained_run.parent)
+    out = run_module("md4all.train", "dataset=synthetic", *FAST, f"paths.data_dir={tiny_world.parents[1]}",
+                     "trainer.max_steps=3", "trainer.val_check_interval=3",
+                     f"ckpt_path={trained_run / 'checkpoints' / 'last.ckpt'}", f"hydra.run.dir={run_dir}",
+                     cwd=trained_run.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
 
@@ -68,8 +61,8 @@ def test_resume_from_last_checkpoint(trained_run: Path, tiny_world: Path) -> Non
 def test_existing_run_dir_is_never_overwritten(trained_run: Path, tiny_world: Path) -> None:
     last = trained_run / "checkpoints" / "last.ckpt"
     before = (last.stat().st_mtime_ns, (trained_run / "config.yaml").read_text())
-    out = _run("md4all.train", "dataset=synthetic", *FAST, f"paths.data_dir={tiny_world.parents[1]}",
-               "trainer.max_steps=1", f"hydra.run.dir={trained_run}", cwd=trained_run.parent)
+    out = run_module("md4all.train", "dataset=synthetic", *FAST, f"paths.data_dir={tiny_world.parents[1]}",
+                     "trainer.max_steps=1", f"hydra.run.dir={trained_run}", cwd=trained_run.parent)
     assert out.returncode != 0
     assert "already holds a run" in out.stderr
     assert before == (last.stat().st_mtime_ns, (trained_run / "config.yaml").read_text())
@@ -77,8 +70,8 @@ def test_existing_run_dir_is_never_overwritten(trained_run: Path, tiny_world: Pa
 
 def test_missing_data_dir_names_the_path(tmp_path: Path) -> None:
     missing = tmp_path / "no-such-data"
-    out = _run("md4all.train", "dataset=nuscenes", f"paths.data_dir={missing}",
-               "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    out = run_module("md4all.train", "dataset=nuscenes", f"paths.data_dir={missing}",
+                     "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert out.returncode != 0
     assert str(missing / "nuscenes") in out.stderr
     assert "v1.0-trainval" in out.stderr  # the expected layout is shown
@@ -87,7 +80,7 @@ def test_missing_data_dir_names_the_path(tmp_path: Path) -> None:
 def test_wrongly_laid_out_data_dir_names_the_path(tmp_path: Path) -> None:
     root = tmp_path / "data" / "nuscenes"
     (root / "trainval" / "samples").mkdir(parents=True)  # no v1.0-trainval tables
-    out = _run("md4all.train", "dataset=nuscenes", f"paths.data_dir={tmp_path / 'data'}",
-               "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    out = run_module("md4all.train", "dataset=nuscenes", f"paths.data_dir={tmp_path / 'data'}",
+                     "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert out.returncode != 0
     assert str(root) in out.stderr and "v1.0-trainval" in out.stderr

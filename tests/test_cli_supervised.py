@@ -3,23 +3,16 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from helpers import run_module
 
 FAST = ["dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
         "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
         "trainer.log_every_n_steps=1", "trainer.max_steps=2", "trainer.val_check_interval=2"]
 ROWS = ("sup_all", "sup_day", "sup_ad_dTr", "sup_ad_dnTr")
-
-
-def _run(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="2", WANDB_MODE="offline")
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=600)
 
 
 def _check_run(run_dir: Path) -> None:
@@ -31,9 +24,9 @@ def _check_run(run_dir: Path) -> None:
 @pytest.fixture(scope="module")
 def supervised_run(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("sup") / "train"
-    out = _run("md4all.train", "method=supervised", "model=adabins_tiny", "dataset=synthetic",
-               *FAST, f"paths.data_dir={tiny_world.parents[1]}", f"hydra.run.dir={run_dir}",
-               cwd=run_dir.parent)
+    out = run_module("md4all.train", "method=supervised", "model=adabins_tiny", "dataset=synthetic",
+                     *FAST, f"paths.data_dir={tiny_world.parents[1]}", f"hydra.run.dir={run_dir}",
+                     cwd=run_dir.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return run_dir
 
@@ -46,9 +39,9 @@ def test_method_supervised_trains(supervised_run: Path) -> None:
 
 def test_evaluate_a_supervised_checkpoint(supervised_run: Path, tiny_world: Path) -> None:
     eval_dir = supervised_run.parent / "evaluate"
-    out = _run("md4all.evaluate", f"checkpoint={supervised_run}", "dataset=synthetic", *FAST,
-               f"paths.data_dir={tiny_world.parents[1]}", "split=test",
-               f"hydra.run.dir={eval_dir}", cwd=supervised_run.parent)
+    out = run_module("md4all.evaluate", f"checkpoint={supervised_run}", "dataset=synthetic", *FAST,
+                     f"paths.data_dir={tiny_world.parents[1]}", "split=test",
+                     f"hydra.run.dir={eval_dir}", cwd=supervised_run.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     metrics = json.loads((eval_dir / "metrics.json").read_text())
     for group in ("day-clear", "night", "day-rain", "night-rain", "all"):
@@ -57,9 +50,9 @@ def test_evaluate_a_supervised_checkpoint(supervised_run: Path, tiny_world: Path
 
 def test_artifact_evaluation(supervised_run: Path, tiny_world: Path) -> None:
     out_dir = supervised_run.parent / "artifacts"
-    out = _run("md4all.eval.artifacts", f"checkpoint={supervised_run}", "dataset=synthetic",
-               *FAST, f"paths.data_dir={tiny_world.parents[1]}", "split=test",
-               f"hydra.run.dir={out_dir}", cwd=supervised_run.parent)
+    out = run_module("md4all.eval.artifacts", f"checkpoint={supervised_run}", "dataset=synthetic",
+                     *FAST, f"paths.data_dir={tiny_world.parents[1]}", "split=test",
+                     f"hydra.run.dir={out_dir}", cwd=supervised_run.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     results = json.loads((out_dir / "artifacts.json").read_text())
     assert results["day-rain:artifact/pixels"] > 0
@@ -72,9 +65,9 @@ def test_artifact_evaluation(supervised_run: Path, tiny_world: Path) -> None:
 @pytest.mark.slow
 def test_every_supervised_row_trains_two_steps(tiny_world: Path, tmp_path: Path) -> None:
     sweep = tmp_path / "rows"
-    out = _run("md4all.train", "-m", f"ablation={','.join(ROWS)}", "dataset=synthetic", *FAST,
-               f"paths.data_dir={tiny_world.parents[1]}", f"hydra.sweep.dir={sweep}",
-               "hydra.sweep.subdir=${hydra.job.num}", cwd=tmp_path)
+    out = run_module("md4all.train", "-m", f"ablation={','.join(ROWS)}", "dataset=synthetic", *FAST,
+                     f"paths.data_dir={tiny_world.parents[1]}", f"hydra.sweep.dir={sweep}",
+                     "hydra.sweep.subdir=${hydra.job.num}", cwd=tmp_path)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     for num, row in enumerate(ROWS):
         run_dir = sweep / str(num)

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from helpers import run_module
 from md4all.config import CONF_ENV, conf_dir
 
 CONF = conf_dir()
@@ -68,10 +67,7 @@ def test_conf_dir_env_override(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_entry_point_finds_its_config_from_another_cwd(tmp_path: Path) -> None:
-    out = subprocess.run(
-        [sys.executable, "-m", "md4all.train", "--cfg", "job", "dataset=nuscenes"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120,
-    )
+    out = run_module("md4all.train", "--cfg", "job", "dataset=nuscenes", cwd=tmp_path, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "md4all.methods.self_supervised.SelfSupervised" in out.stdout
 

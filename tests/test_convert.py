@@ -9,8 +9,6 @@ from __future__ import annotations
 import copy
 import json
 import logging
-import os
-import subprocess
 import sys
 import types
 from collections.abc import Iterator
@@ -22,6 +20,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.convert import (
     ConversionError,
@@ -277,16 +276,10 @@ def test_unknown_keys_and_configs_are_named() -> None:
     assert image["mode"] == "batch"  # their "Image" mode: one mean/std over the whole batch
 
 
-def _run(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="offline")
-    return subprocess.run([sys.executable, "-m", module, *args], env=env, capture_output=True,
-                          text=True, timeout=600, cwd=cwd)
-
-
 def _evaluate(checkpoint: Path, run_dir: Path, world: Path) -> dict:
-    out = _run("md4all.evaluate", f"checkpoint={checkpoint}", "profile=official",
-               "dataset=synthetic", *FAST, f"paths.data_dir={world.parents[1]}", "split=val",
-               f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
+    out = run_module("md4all.evaluate", f"checkpoint={checkpoint}", "profile=official",
+                     "dataset=synthetic", *FAST, f"paths.data_dir={world.parents[1]}", "split=val",
+                     f"hydra.run.dir={run_dir}", cwd=run_dir.parent)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-3000:]
     return json.loads((run_dir / "metrics.json").read_text())
 
@@ -297,7 +290,7 @@ def converted_dd(source: torch.nn.Module, tmp_path_factory: pytest.TempPathFacto
     folder = tmp_path_factory.mktemp("convert-cli")
     src = _authors_checkpoint(folder / "authors.ckpt", source, "Daytime", True)
     dst = folder / "ours.ckpt"
-    out = _run("md4all.convert", str(src), str(dst), cwd=folder)
+    out = run_module("md4all.convert", str(src), str(dst), cwd=folder)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-3000:]
     assert "method dd" in out.stdout and "dropped:" in out.stdout
     assert "profile=official" in out.stdout

@@ -3,15 +3,13 @@ latency helper."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
 from md4all.export import (
@@ -146,10 +144,8 @@ def test_export_entry_point_prints_the_parity(tmp_path: Path, checkpoint: Path,
 @pytest.mark.slow
 def test_module_entry_point_runs(tmp_path: Path, checkpoint: Path) -> None:
     """``python -m md4all.export`` reaches :func:`main` (one subprocess)."""
-    done = subprocess.run([sys.executable, "-m", "md4all.export", str(checkpoint), "--format",
-                           "torchscript", "--out", str(tmp_path / "depth.pt")],
-                          env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True,
-                          text=True, timeout=300)
+    done = run_module("md4all.export", str(checkpoint), "--format", "torchscript", "--out",
+                      str(tmp_path / "depth.pt"), cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
     assert "max abs error vs PyTorch:" in done.stdout and (tmp_path / "depth.pt").is_file()
 

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
@@ -13,6 +10,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
 from md4all.export import DeployedDepthNet, ExportError, export, load_depth_net
@@ -214,10 +212,8 @@ def test_video_through_the_entry_point(tmp_path: Path, checkpoint: Path,
 def test_module_entry_point_runs(tmp_path: Path, checkpoint: Path) -> None:
     """``python -m md4all.predict`` reaches :func:`main` (one subprocess, one image)."""
     _images(tmp_path / "in", 1)
-    done = subprocess.run([sys.executable, "-m", "md4all.predict", str(checkpoint),
-                           str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--no-progress"],
-                          env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True,
-                          text=True, timeout=300)
+    done = run_module("md4all.predict", str(checkpoint), str(tmp_path / "in"), "--out",
+                      str(tmp_path / "out"), "--no-progress", cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
     assert "1 frames written" in done.stdout
 

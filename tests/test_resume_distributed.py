@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.sampling import EpochSampler, SeededSamples, sample_seed
 from md4all.train import train
@@ -39,12 +39,11 @@ class KillAfter(L.Callback):
 
 
 def _run(module: str, *args: str, cwd: Path, extra_path: Path | None = None,
-         ) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="offline")
-    if extra_path is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(extra_path), env.get("PYTHONPATH", "")])
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=900)
+         ) -> subprocess.CompletedProcess[str]:
+    """:func:`run_module` with ``extra_path`` first on the child's ``PYTHONPATH``."""
+    env = None if extra_path is None else {
+        "PYTHONPATH": os.pathsep.join([str(extra_path), os.environ.get("PYTHONPATH", "")])}
+    return run_module(module, *args, cwd=cwd, timeout=900, env=env)
 
 
 def _state(ckpt: Path) -> dict[str, torch.Tensor]:

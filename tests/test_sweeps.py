@@ -27,6 +27,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from helpers import run_module
 from md4all.config import conf_dir
 
 SWEEP = "+sweep=nuscenes_ablations"
@@ -273,12 +274,10 @@ def test_dd_rows_distil_the_first_stages_a4(stage_one: Path, tiny_world: Path,
 @pytest.mark.slow
 def test_joblib_multirun_of_two_rows(tiny_world: Path, tmp_path: Path) -> None:
     """The real local parallel launcher: two rows in two worker processes."""
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="offline")
-    out = subprocess.run(
-        [sys.executable, "-m", "md4all.train", "-m", SWEEP, f"{ROW_KEY}=A3,A4",
-         "hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2", *TINY,
-         f"paths.data_dir={tiny_world.parents[1]}", f"paths.output_dir={tmp_path}"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    out = run_module("md4all.train", "-m", SWEEP, f"{ROW_KEY}=A3,A4",
+                     "hydra/launcher=local_parallel", "hydra.launcher.n_jobs=2", *TINY,
+                     f"paths.data_dir={tiny_world.parents[1]}", f"paths.output_dir={tmp_path}",
+                     cwd=tmp_path)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     jobs = _job_dirs(tmp_path)
     assert [p.name for p in jobs] == ["0_A3", "1_A4"] and jobs[0].parent == jobs[1].parent

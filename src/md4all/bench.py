@@ -23,6 +23,7 @@ import math
 import shutil
 import statistics
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -34,6 +35,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 from torch.utils.flop_counter import FlopCounterMode, conv_flop_count
 
+from md4all.cli import UserError, entry_point
 from md4all.config import conf_dir
 from md4all.data import keys
 from md4all.methods.build import build_module
@@ -304,7 +306,7 @@ def accelerator_table(device: str, precision: str, height: int, width: int, batc
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     target = torch.device(device)
     if target.type == "cuda" and not torch.cuda.is_available():
-        raise SystemExit(f"md4all.bench: --device {device} but no CUDA device is available")
+        raise UserError(f"--device {device} but no CUDA device is available")
     cfg = train_config(overrides)
     torch.manual_seed(0)
     module = build_module(cfg.model, cfg.method).to(target)
@@ -407,6 +409,7 @@ def exported_table(height: int, width: int, batch: int, repeats: int,
     return latency_table(result)
 
 
+@entry_point("md4all.bench")
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--height", type=int, default=320)
@@ -444,4 +447,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -43,6 +43,7 @@ import lightning as L
 import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from md4all.cli import entry_point
 from md4all.data.io import write_bytes_atomic
 from md4all.models.weights import load_matching
 
@@ -499,6 +500,7 @@ def convert(src: str | Path, dst: str | Path, method: str = "auto") -> dict[str,
     return summary
 
 
+@entry_point("md4all.convert")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.convert",
@@ -509,11 +511,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="method the weights belong to (default: from their config)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        summary = convert(args.src, args.dst, args.method)
-    except (FileExistsError, FileNotFoundError, ConversionError, RuntimeError) as error:
-        print(f"md4all.convert: error: {error}", file=sys.stderr)
-        return 2
+    summary = convert(args.src, args.dst, args.method)
     dropped = ", ".join(f"{k}* ({n} tensors)" for k, n in summary["dropped_tensors"].items())
     height, width = summary["input_size"]
     print(f"written: {args.dst} (method {summary['method']}, {summary['normalization']} "

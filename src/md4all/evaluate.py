@@ -13,15 +13,15 @@ valid GT pixel under a cap are skipped and counted. Writes ``metrics.json`` (key
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import hydra
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import Dataset
 
-from md4all.config import conf_dir
+from md4all.cli import hydra_entry_point
 from md4all.data import keys
 from md4all.data.conditions import EVAL_GROUPS, groups_of
 from md4all.data.io import write_bytes_atomic
@@ -115,11 +115,11 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     return results
 
 
-@hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="evaluate")
+@hydra_entry_point("md4all.evaluate", "evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point (also ``md4all-evaluate``)."""
     evaluate(cfg)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -44,6 +44,7 @@ from typing import Any
 
 import yaml
 
+from md4all.cli import entry_point
 from md4all.data.io import write_bytes_atomic
 
 log = logging.getLogger(__name__)
@@ -568,6 +569,7 @@ def describe(table: Table, root: Path | None = None) -> str:
     return "\n".join(lines)
 
 
+@entry_point("md4all.experiments")
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m md4all.experiments", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -45,6 +45,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from md4all.cli import entry_point
 from md4all.data.io import write_bytes_atomic
 from md4all.models.depth_decoder import DepthDecoder, FoldedDepthDecoder
 from md4all.models.depth_net import MIN_SIZE, STRIDE
@@ -656,6 +657,7 @@ def latency_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@entry_point("md4all.export")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.export",
@@ -678,12 +680,8 @@ def main(argv: list[str] | None = None) -> int:
     if (args.height is None) != (args.width is None):
         parser.error("give both --height and --width, or neither")
     size = None if args.height is None else (args.height, args.width)
-    try:
-        result = export(args.checkpoint, args.format, args.out, condition=args.condition,
-                        input_size=size, opset=args.opset, overwrite=args.overwrite)
-    except (FileExistsError, FileNotFoundError, ValueError, ExportError) as error:
-        print(f"md4all.export: error: {error}", file=sys.stderr)
-        return 2
+    result = export(args.checkpoint, args.format, args.out, condition=args.condition,
+                    input_size=size, opset=args.opset, overwrite=args.overwrite)
     height, width = result.info.input_size
     print(f"written: {result.path} ({args.format}, input [B,3,{height},{width}], normalisation "
           f"{result.info.normalization}"

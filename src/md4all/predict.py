@@ -43,14 +43,14 @@ from torch import Tensor
 from tqdm import tqdm
 
 from md4all import runs
-from md4all.data.io import ImageReadError, read_image, write_bytes_atomic
+from md4all.cli import entry_point
+from md4all.data.io import read_image, write_bytes_atomic
 from md4all.data.transforms import resize_image
 from md4all.export import (
     CONDITIONS,
     DEFAULT_SIZE,
     EXPORTED_SUFFIXES,
     DeployedDepthNet,
-    ExportError,
     check_input_size,
     checkpoint_input_size,
     load_depth_net,
@@ -454,6 +454,7 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
     return summary
 
 
+@entry_point("md4all.predict")
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.predict",
@@ -490,17 +491,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give both --height and --width, or neither")
     options = OutputOptions(args.side_by_side, args.color_format, args.cmap, args.color_scale,
                             args.full_resolution, args.overwrite)
-    try:
-        summary = predict(
-            args.model, args.inputs, args.out, batch_size=args.batch_size, device=args.device,
-            condition=args.condition,
-            input_size=None if args.height is None else (args.height, args.width),
-            crop=args.crop, every=args.every, max_frames=args.max_frames, threads=args.threads,
-            options=options, progress=not args.no_progress)
-    except (PredictError, ExportError, ImageReadError, FileNotFoundError, FileExistsError,
-            ValueError) as error:
-        print(f"md4all.predict: error: {error}", file=sys.stderr)
-        return 2
+    summary = predict(
+        args.model, args.inputs, args.out, batch_size=args.batch_size, device=args.device,
+        condition=args.condition,
+        input_size=None if args.height is None else (args.height, args.width),
+        crop=args.crop, every=args.every, max_frames=args.max_frames, threads=args.threads,
+        options=options, progress=not args.no_progress)
     print(f"{summary.written} frames written to {args.out}"
           + (f", {summary.skipped} skipped (outputs exist)" if summary.skipped else ""))
     return 0

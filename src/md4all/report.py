@@ -23,6 +23,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from md4all.cli import UserError, entry_point
 from md4all.data.io import write_bytes_atomic
 from md4all.eval.results import comparison_table, select_block
 
@@ -178,6 +179,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+@entry_point("md4all.report")
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and not argv[0].startswith("-") and argv[0] not in COMMANDS:
@@ -188,20 +190,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if args.command == "figures":
         if not args.models and args.table is None:
-            raise SystemExit("figures: name models (NAME=CHECKPOINT ...) or --table TABLE")
+            raise UserError("figures: name models (NAME=CHECKPOINT ...) or --table TABLE")
         path = figures(args.models, args.out, args.dataset, args.split, args.per_condition,
                        args.conditions, args.overrides, args.table, args.root, args.device,
                        args.overwrite, args.colour)
         print(f"written: {path}")
         return 0
-    from md4all.eval.paper import MissingResultsError
-
-    try:
-        markdown, latex = paper_table(args.table, args.root, args.out, args.overwrite,
-                                      args.allow_missing)
-    except MissingResultsError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    markdown, latex = paper_table(args.table, args.root, args.out, args.overwrite,
+                                  args.allow_missing)
     print(markdown)
     if args.latex:
         print(latex)

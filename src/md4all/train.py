@@ -8,15 +8,15 @@ by ``method.monitor``), ``logs/metrics.csv`` and ``samples/`` pictures per condi
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
-import hydra
 import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
-from md4all.config import conf_dir
+from md4all.cli import hydra_entry_point
 from md4all.methods.build import build_module, resolve_checkpoint
 from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
 
@@ -85,11 +85,11 @@ def train(cfg: DictConfig) -> L.Trainer:
     return trainer
 
 
-@hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="train")
+@hydra_entry_point("md4all.train", "train")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point (also ``md4all-train``)."""
     train(cfg)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

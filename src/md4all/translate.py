@@ -20,16 +20,16 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-import hydra
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from md4all.config import conf_dir
+from md4all.cli import hydra_entry_point
 from md4all.runs import resolve_device
 from md4all.translation.batch import translate_split
 from md4all.translation.translators import (
@@ -126,11 +126,11 @@ def _translate(cfg: DictConfig, options: DictConfig) -> dict[str, Any]:
     return manifest
 
 
-@hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="translate")
+@hydra_entry_point("md4all.translate", "translate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point."""
     translate(cfg)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from helpers import run_module
 from md4all.data.robotcar.testing import make_tiny_robotcar
 
 FAST = ["model=small", "dataset.height=64", "dataset.width=128",
@@ -18,25 +16,19 @@ FAST = ["model=small", "dataset.height=64", "dataset.width=128",
         "trainer.log_every_n_steps=1"]
 
 
-def _run(module: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="offline")
-    return subprocess.run([sys.executable, "-m", module, *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300)
-
-
 @pytest.fixture(scope="module")
 def prepared(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = make_tiny_robotcar(tmp_path_factory.mktemp("rc") / "robotcar").root
-    out = _run("md4all.data", "robotcar", "prepare", "--root", str(root), "--workers", "2",
-               cwd=root.parent)
+    out = run_module("md4all.data", "robotcar", "prepare", "--root", str(root), "--workers", "2",
+                     cwd=root.parent)
     assert out.returncode == 0, out.stderr[-3000:]
     assert '"rgb_written": 22' in out.stdout
     return root
 
 
 def test_prepare_cli_reports_a_missing_scene(tmp_path: Path) -> None:
-    out = _run("md4all.data", "robotcar", "prepare", "--root", str(tmp_path), cwd=tmp_path)
-    assert out.returncode == 1
+    out = run_module("md4all.data", "robotcar", "prepare", "--root", str(tmp_path), cwd=tmp_path)
+    assert out.returncode == 2
     assert f"missing scene folder {tmp_path}" in out.stderr
 
 
@@ -44,16 +36,16 @@ def test_train_dd_and_evaluate_day_and_night(prepared: Path) -> None:
     runs = prepared.parent / "runs"
     data = [f"dataset.root={prepared}", *FAST, "trainer.max_steps=2",
             "trainer.val_check_interval=2"]
-    base = _run("md4all.train", "method=baseline", "dataset=robotcar", *data,
-                f"hydra.run.dir={runs / 'base'}", cwd=prepared.parent)
+    base = run_module("md4all.train", "method=baseline", "dataset=robotcar", *data,
+                      f"hydra.run.dir={runs / 'base'}", cwd=prepared.parent)
     assert base.returncode == 0, base.stdout[-2000:] + base.stderr[-3000:]
-    dd = _run("md4all.train", "method=dd", "dataset=robotcar", "mixing=night", *data,
-              f"method.teacher={runs / 'base'}", f"hydra.run.dir={runs / 'dd'}",
-              cwd=prepared.parent)
+    dd = run_module("md4all.train", "method=dd", "dataset=robotcar", "mixing=night", *data,
+                    f"method.teacher={runs / 'base'}", f"hydra.run.dir={runs / 'dd'}",
+                    cwd=prepared.parent)
     assert dd.returncode == 0, dd.stdout[-2000:] + dd.stderr[-3000:]
-    ev = _run("md4all.evaluate", f"checkpoint={runs / 'dd'}", "dataset=robotcar",
-              f"dataset.root={prepared}", *FAST, "split=test", f"hydra.run.dir={runs / 'ev'}",
-              cwd=prepared.parent)
+    ev = run_module("md4all.evaluate", f"checkpoint={runs / 'dd'}", "dataset=robotcar",
+                    f"dataset.root={prepared}", *FAST, "split=test", f"hydra.run.dir={runs / 'ev'}",
+                    cwd=prepared.parent)
     assert ev.returncode == 0, ev.stdout[-2000:] + ev.stderr[-3000:]
     metrics = json.loads((runs / "ev" / "metrics.json").read_text())
     for group in ("day-clear", "night"):

@@ -502,7 +502,7 @@ def test_cli_reports_and_refuses(world: Path, capsys: pytest.CaptureFixture[str]
 
     assert main(["synthetic", "--out", str(world), "--preset", "tiny"]) == 0
     assert f'"key_frames": {TOTAL_KEYS}' in capsys.readouterr().out
-    assert main(["synthetic", "--out", str(world), "--preset", "tiny", "--seed", "3"]) == 1
-    assert "refusing" in capsys.readouterr().err
+    assert main(["synthetic", "--out", str(world), "--preset", "tiny", "--seed", "3"]) == 2
+    assert capsys.readouterr().err.startswith("md4all.data: error: refusing")
     with pytest.raises(SystemExit):
         main(["synthetic"])  # --out is required

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import csv
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +11,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.augment import RandomErasing
 from md4all.translation.image import ImageNight, ImageRain
@@ -159,12 +157,11 @@ class TestGanTableRows:
 
 @pytest.mark.slow
 def test_the_entry_point_runs(domains: tuple[Path, Path], tmp_path: Path) -> None:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run(
-        [sys.executable, "-m", "md4all.translation.train", "translator=forkgan_tiny",
-         f"translate.domain_a={domains[0]}", f"translate.domain_b={domains[1]}",
-         "translate.load_size=[24,24]", "translate.num_workers=0", "translate.length=2",
-         f"hydra.run.dir={tmp_path / 'run'}", "trainer.enable_progress_bar=false"],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    out = run_module(
+        "md4all.translation.train", "translator=forkgan_tiny",
+        f"translate.domain_a={domains[0]}", f"translate.domain_b={domains[1]}",
+        "translate.load_size=[24,24]", "translate.num_workers=0", "translate.length=2",
+        f"hydra.run.dir={tmp_path / 'run'}", "trainer.enable_progress_bar=false",
+        cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert (tmp_path / "run" / "checkpoints" / "last.ckpt").is_file()

@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +15,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer
@@ -217,11 +216,9 @@ def test_robotcar_crop_resize_and_layout(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_the_entry_point_runs(world: Path) -> None:
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    out = subprocess.run(
-        [sys.executable, "-m", "md4all.translate", "dataset=synthetic", "dataset.world.preset=tiny",
-         f"paths.data_dir={world.parents[1]}", "translator=image_rain", "translate.name=rain-cli",
-         f"hydra.run.dir={world.parents[2] / 'run'}"], cwd=world.parents[2], env=env,
-        capture_output=True, text=True, timeout=300)
+    out = run_module(
+        "md4all.translate", "dataset=synthetic", "dataset.world.preset=tiny",
+        f"paths.data_dir={world.parents[1]}", "translator=image_rain", "translate.name=rain-cli",
+        f"hydra.run.dir={world.parents[2] / 'run'}", cwd=world.parents[2], timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert len(images_of(world / "trainval" / "translated" / "rain-cli")) == 5

@@ -17,6 +17,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from md4all.cli import entry_point
+
 
 def _add_synthetic(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser(
@@ -37,11 +39,7 @@ def _run_synthetic(args: argparse.Namespace) -> int:
     overrides = {} if args.seed is None else {"seed": args.seed}
     config = WorldConfig.preset(args.preset, **overrides)
     start = time.perf_counter()
-    try:
-        root = generate_world(args.out, config, workers=args.workers)
-    except FileExistsError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
+    root = generate_world(args.out, config, workers=args.workers)
     info = read_world_info(root) or {}
     print(f"synthetic world: {root} ({time.perf_counter() - start:.1f} s)")
     print(json.dumps(info.get("counts", {}), indent=1))
@@ -118,23 +116,13 @@ def _add_robotcar(commands: argparse._SubParsersAction) -> None:
 
 
 def _run_robotcar_prepare(args: argparse.Namespace) -> int:
-    from md4all.data.io import ImageReadError
-    from md4all.data.robotcar.formats import (
-        RobotCarFormatError,
-        RobotCarLayoutError,
-        ScanReadError,
-    )
     from md4all.data.robotcar.prepare import prepare
 
     official = args.profile == "official"
     start = time.perf_counter()
-    try:
-        report = prepare(args.root, args.scenes, workers=args.workers, skip_bad=args.skip_bad,
-                         sdk_interpolation=official, filter_full_image=official,
-                         static_threshold=args.static_threshold)
-    except (RobotCarLayoutError, RobotCarFormatError, ImageReadError, ScanReadError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 1
+    report = prepare(args.root, args.scenes, workers=args.workers, skip_bad=args.skip_bad,
+                     sdk_interpolation=official, filter_full_image=official,
+                     static_threshold=args.static_threshold)
     for message in report.bad:
         print(f"skipped bad input: {message}", file=sys.stderr)
     print(f"robotcar prepare: {args.root} ({time.perf_counter() - start:.1f} s)")
@@ -188,6 +176,7 @@ def _run_check(args: argparse.Namespace) -> int:
     return 0 if result.ready else 1
 
 
+@entry_point("md4all.data")
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m md4all.data",

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import hydra
 import lightning as L
 import numpy as np
 import torch
@@ -35,7 +35,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 from torch import Tensor
 
-from md4all.config import conf_dir
+from md4all.cli import hydra_entry_point
 from md4all.data import keys
 from md4all.data.conditions import DAY_RAIN, NIGHT_RAIN
 from md4all.data.io import read_lidar_bin, write_bytes_atomic
@@ -234,11 +234,11 @@ def run(cfg: DictConfig) -> dict[str, float]:
     return results
 
 
-@hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="evaluate")
+@hydra_entry_point("md4all.eval.artifacts", "evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point (same options as ``md4all.evaluate``)."""
     run(cfg)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -16,14 +16,15 @@ reconstruction, cycle of fixed images) and ``logs/metrics.csv``. Then translate 
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
-import hydra
 import lightning as L
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from md4all.config import conf_dir
+from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
+from md4all.cli import hydra_entry_point
 from md4all.runs import claim_run_dir
 from md4all.translation.data import UnpairedDataModule
 from md4all.translation.module import Translation
@@ -42,13 +43,14 @@ def train_translation(cfg: DictConfig) -> L.Trainer:
         ValueError: the translator has no networks to train (image-space translators).
         FileNotFoundError: a domain folder or ``ckpt_path`` is missing (before any run folder
             is created).
+        ValueError: ``ckpt_path`` is not a full checkpoint that loads with ``weights_only``.
     """
     if cfg.translator.get("kind") != "gan":
         raise ValueError(
             f"translator={cfg.translator.get('kind')} translators have no networks to train; "
             "choose translator=forkgan, cyclegan, forkgan_tiny or cyclegan_tiny")
-    if cfg.get("ckpt_path") and not Path(cfg.ckpt_path).is_file():
-        raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path}: no such checkpoint file")
+    if cfg.get("ckpt_path"):  # refuses pickled code before any run folder exists
+        validate_checkpoint(cfg.ckpt_path, "ckpt_path", require=RESUME_KEYS)
     data = OmegaConf.to_container(cfg.translate, resolve=True)
     target = data.pop("target", None)
     datamodule = UnpairedDataModule(**data)  # checks the folders before a run folder exists
@@ -66,11 +68,11 @@ def train_translation(cfg: DictConfig) -> L.Trainer:
     return trainer
 
 
-@hydra.main(version_base="1.3", config_path=str(conf_dir()), config_name="translation")
+@hydra_entry_point("md4all.translation.train", "translation")
 def main(cfg: DictConfig) -> None:
     """Hydra entry point."""
     train_translation(cfg)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
