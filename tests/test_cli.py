@@ -70,7 +70,7 @@ def test_existing_run_dir_is_never_overwritten(trained_run: Path, tiny_world: Pa
 
 def test_missing_data_dir_names_the_path(tmp_path: Path) -> None:
     missing = tmp_path / "no-such-data"
-    out = run_module("md4all.train", "dataset=nuscenes", f"paths.data_dir={missing}",
+    out = run_module("md4all.train", "dataset=nuscenes", "weights=none", f"paths.data_dir={missing}",
                      "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert out.returncode != 0
     assert str(missing / "nuscenes") in out.stderr
@@ -80,7 +80,8 @@ def test_missing_data_dir_names_the_path(tmp_path: Path) -> None:
 def test_wrongly_laid_out_data_dir_names_the_path(tmp_path: Path) -> None:
     root = tmp_path / "data" / "nuscenes"
     (root / "trainval" / "samples").mkdir(parents=True)  # no v1.0-trainval tables
-    out = run_module("md4all.train", "dataset=nuscenes", f"paths.data_dir={tmp_path / 'data'}",
+    out = run_module("md4all.train", "dataset=nuscenes", "weights=none",
+                     f"paths.data_dir={tmp_path / 'data'}",
                      "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert out.returncode != 0
     assert str(root) in out.stderr and "v1.0-trainval" in out.stderr

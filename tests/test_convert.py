@@ -148,7 +148,7 @@ def _fake_modules(cfg_class: type, with_plant: bool) -> Iterator[None]:
 def _source_module(seed: int = 0) -> torch.nn.Module:
     """Our baseline (ResNet-18 depth + pose) with random weights and BatchNorm statistics."""
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["dataset=nuscenes", "paths.root_dir=.",
+        cfg = compose("train", overrides=["dataset=nuscenes", "weights=none", "paths.root_dir=.",
                                           "paths.run_dir=."])
     torch.manual_seed(seed)
     module = build_module(cfg.model, cfg.method)
@@ -314,7 +314,8 @@ def test_converted_metrics_equal_native_metrics(converted_dd: Path, source: torc
     from md4all.convert import write_checkpoint
 
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["dataset=nuscenes", "method=dd", "method.teacher=null",
+        cfg = compose("train", overrides=["dataset=nuscenes", "weights=none", "method=dd",
+                                          "method.teacher=null",
                                           "paths.root_dir=.", "paths.run_dir=."])
     cfg.model.normalizer.day_stats = list(DAY)
     cfg.model.normalizer.night_stats = list(NIGHT)

@@ -133,7 +133,7 @@ def count_flops(fn: Callable[[], object]) -> int:
 def train_config(overrides: list[str], dataset: str | None = "nuscenes") -> DictConfig:
     """``conf/train.yaml`` composed outside a Hydra run (paths relative to the working dir);
     ``dataset`` first, so that ``overrides`` may replace it."""
-    first = [f"dataset={dataset}"] if dataset else []
+    first = [f"dataset={dataset}", "weights=none"] if dataset else []  # speed: random weights
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         return compose("train", overrides=[*first, f"paths.root_dir={Path.cwd()}",
                                            "paths.run_dir=.", *overrides])

@@ -12,6 +12,7 @@ valid GT pixel under a cap are skipped and counted. Writes ``metrics.json`` (key
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 from collections.abc import Sequence
@@ -21,6 +22,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import Dataset
 
+from md4all.checkpoint_io import validate_checkpoint
 from md4all.cli import hydra_entry_point
 from md4all.data import keys
 from md4all.data.conditions import EVAL_GROUPS, groups_of
@@ -28,8 +30,8 @@ from md4all.data.io import write_bytes_atomic
 from md4all.eval.evaluator import ProtocolEvaluator
 from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
-from md4all.eval.results import headline_keys, protocol_table, write_metrics
-from md4all.methods.build import load_module
+from md4all.eval.results import CHECKPOINT_RECORD, headline_keys, protocol_table, write_metrics
+from md4all.methods.build import CHECKPOINT_CHOICES, load_module, resolve_checkpoint
 from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
 
 log = logging.getLogger(__name__)
@@ -63,8 +65,21 @@ def evaluation_caps(caps: Sequence[float] | None, dataset_cap: float) -> list[fl
     return sorted(set(values))
 
 
+def write_checkpoint_record(run_dir: Path, checkpoint: Path, choice: str) -> Path:
+    """``checkpoint.json``: which checkpoint was evaluated (file, choice, epoch, step)."""
+    state = validate_checkpoint(checkpoint, "checkpoint")
+    record = {"path": str(Path(checkpoint).resolve()), "choice": choice,
+              "epoch": state.get("epoch"), "global_step": state.get("global_step")}
+    path = run_dir / CHECKPOINT_RECORD
+    write_bytes_atomic(path, (json.dumps(record, indent=2) + "\n").encode(), overwrite=False)
+    return path
+
+
 def check_eval_config(cfg: DictConfig) -> None:
     """Fail before any work on a bad split or ``eval`` key (names the key)."""
+    if cfg.eval.checkpoint not in CHECKPOINT_CHOICES:
+        raise ValueError(f"eval.checkpoint must be one of {CHECKPOINT_CHOICES}, "
+                         f"got {cfg.eval.checkpoint!r}")
     if cfg.split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {cfg.split!r}")
     unknown = [m for m in cfg.eval.print_modes if m not in MODES]
@@ -86,10 +101,12 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     if cfg.eval.normalization:
         overrides["eval_normalization"] = OmegaConf.to_container(cfg.eval.normalization,
                                                                  resolve=True)
-    module = load_module(cfg.checkpoint, **overrides)
+    checkpoint = resolve_checkpoint(cfg.checkpoint, cfg.eval.checkpoint)
+    module = load_module(checkpoint, **overrides)
     run_dir = Path(cfg.paths.run_dir)  # claimed once the checkpoint has loaded safely
     if not is_launched_rank():  # with trainer=ddp, rank 0 claims the folder and writes results
         run_dir = claim_run_dir(run_dir, cfg)
+        write_checkpoint_record(run_dir, checkpoint, cfg.eval.checkpoint)
     datamodule = instantiate(cfg.dataset.datamodule)
     datamodule.prepare_data()
     loader = datamodule.val_dataloader() if cfg.split == "val" else datamodule.test_dataloader()

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
 from md4all.cli import hydra_entry_point
 from md4all.methods.build import build_module, resolve_checkpoint
+from md4all.models.pretrained import check_encoder_weights, is_url
 from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
 
 log = logging.getLogger(__name__)
@@ -38,6 +39,8 @@ def check_inputs(cfg: DictConfig) -> None:
         ValueError: a distillation method without ``method.teacher``; a named file that does
             not load safely, or a ``ckpt_path`` that cannot resume a run (names key and file).
         FileNotFoundError: naming the config key and the missing path.
+        WeightsError: an ImageNet file that cannot be downloaded (offline) or does not fit its
+            encoder family (:func:`md4all.models.pretrained.check_encoder_weights`).
     """
     method = cfg.method
     if "teacher" in method.keys():  # `in method` is False for a missing (???) value
@@ -47,15 +50,17 @@ def check_inputs(cfg: DictConfig) -> None:
                 ".ckpt> (in the ablation sweep: the A4 row's run folder)"
             )
         try:
-            teacher = resolve_checkpoint(method.teacher)
+            teacher = resolve_checkpoint(method.teacher, method.get("teacher_checkpoint", "last"))
         except (FileNotFoundError, ValueError) as error:
             raise type(error)(f"method.teacher={method.teacher}: {error}") from error
         validate_checkpoint(teacher, "method.teacher", require=("state_dict",))
     if cfg.get("ckpt_path"):
         validate_checkpoint(cfg.ckpt_path, "ckpt_path", require=RESUME_KEYS)
-    weights = cfg.model.encoder.get("weights")
-    if weights and "://" not in str(weights):
-        validate_checkpoint(weights, "model.encoder.weights")
+    families = OmegaConf.to_container(cfg.weights, resolve=True) if "weights" in cfg else {}
+    used = cfg.model.encoder.get("weights")
+    check_encoder_weights(families, used)
+    if used and not is_url(str(used)) and used not in families.values():
+        validate_checkpoint(used, "model.encoder.weights")
 
 
 def train(cfg: DictConfig) -> L.Trainer:

@@ -17,6 +17,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from helpers import run_module
 from md4all.config import conf_dir
 from md4all.experiments import load_tables, run_registry
 from md4all.models.efficientnet import EfficientNet
@@ -109,6 +110,20 @@ def test_offline_the_run_stops_with_the_file_its_url_and_the_keys(tmp_path: Path
                  "weights.resnet18=/path/to/resnet18-f37072fd.pth", "weights.resnet18=null"):
         assert part in message
     assert "\n" not in message
+
+
+def test_offline_a_real_data_run_prints_one_line_and_claims_nothing(tmp_path: Path) -> None:
+    """``md4all.train dataset=nuscenes`` with the default ImageNet URL and no network: one error
+    line (exit 2) before any work; here the URL's host is a closed local port."""
+    url = f"{OFFLINE}/resnet18-f37072fd.pth"
+    out = run_module("md4all.train", "dataset=nuscenes", f"weights.resnet18={url}",
+                     f"paths.data_dir={tmp_path / 'data'}", f"hydra.run.dir={tmp_path / 'run'}",
+                     cwd=tmp_path)
+    lines = [line for line in out.stderr.splitlines() if line.strip()]
+    assert out.returncode == 2 and len(lines) == 1, out.stderr
+    assert lines[0].startswith("md4all.train: error: weights.resnet18: cannot download")
+    assert url in lines[0] and "weights.resnet18=/path/to/resnet18-f37072fd.pth" in lines[0]
+    assert not (tmp_path / "run" / "config.yaml").exists()  # not claimed
 
 
 def test_a_url_is_read_from_the_hub_cache_and_hash_checked(family_files) -> None:

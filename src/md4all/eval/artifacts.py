@@ -215,7 +215,8 @@ def run(cfg: DictConfig) -> dict[str, float]:
     """Evaluate ``cfg.checkpoint`` on the rain frames of ``cfg.split``; writes artifacts.json."""
     if cfg.split not in ("val", "test"):
         raise ValueError(f"split must be 'val' or 'test', got {cfg.split!r}")
-    module = load_module(cfg.checkpoint, eval_min_depth=cfg.dataset.eval.min_depth,
+    module = load_module(cfg.checkpoint, cfg.eval.checkpoint,
+                         eval_min_depth=cfg.dataset.eval.min_depth,
                          eval_max_depth=cfg.dataset.eval.max_depth)
     run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)  # once the checkpoint loaded safely
     device = resolve_device("auto")
