@@ -12,7 +12,8 @@ lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch
 # Exact resume: last.ckpt every N training steps as well (a run killed at any point loses at most
-# N steps), holding the main process's random generator states (md4all.data.sampling).
+# N steps), holding the main process's random generator states (md4all.data.sampling.ExactResume,
+# which also corrects Lightning's resume of checkpoints written at an epoch's end).
 last_every_n_steps:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${paths.run_dir}/checkpoints
@@ -20,5 +21,5 @@ last_every_n_steps:
   save_last: true
   every_n_train_steps: 100
   enable_version_counter: false
-rng_states:
-  _target_: md4all.data.sampling.RNGStateCallback
+exact_resume:
+  _target_: md4all.data.sampling.ExactResume

@@ -126,25 +126,23 @@ class DepthDataModule(L.LightningDataModule):
         }
 
     def _eval_loader(self, dataset: Dataset) -> DataLoader:
-        """Dataset order; with several ranks each sample goes to exactly one rank."""
+        """Dataset order; with several ranks each sample goes to exactly one rank.
+
+        Its own generator: a DataLoader draws worker seeds whenever it starts an iteration, and
+        persistent workers start theirs once per process, so drawing from the global generator
+        would make a validation after a resume shift the training's random stream.
+        """
         return DataLoader(dataset, batch_size=self.eval_batch_size,
                           sampler=ShardSampler(len(dataset)),  # type: ignore[arg-type]
+                          generator=torch.Generator().manual_seed(self.seed),
                           **self._loader_options())
-
-    def _batches_done(self) -> int:
-        """Batches of the current epoch the training loop has processed (for checkpoints)."""
-        trainer = getattr(self, "trainer", None)
-        if trainer is None:
-            return 0
-        return trainer.fit_loop.epoch_loop.batch_progress.current.processed
 
     @override
     def train_dataloader(self) -> DataLoader:
         dataset = self.dataset("train")
         if self.repeat > 1:
             dataset = ConcatDataset([dataset] * self.repeat)
-        return ResumableLoader(dataset, self.batch_size, self.seed, self._batches_done,
-                               **self._loader_options())
+        return ResumableLoader(dataset, self.batch_size, self.seed, **self._loader_options())
 
     @override
     def val_dataloader(self) -> DataLoader:

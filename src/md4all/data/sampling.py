@@ -11,14 +11,15 @@
 * :class:`ShardSampler` splits val/test sets over ranks without padding duplicates, so metrics
   reduced across ranks equal a single-process evaluation.
 
-Together with the optimiser/scheduler state (Lightning) and :class:`RNGStateCallback` (the main
-process's random generators) a killed run resumes bit-identically on the CPU.
+Together with the optimiser/scheduler state (Lightning) and :class:`ExactResume` (the main
+process's random generators; epoch-end loop progress) a killed run resumes bit-identically on
+the CPU from any ``last.ckpt`` (mid-epoch, the last step of an epoch, after a validation).
 """
 
 from __future__ import annotations
 
 import random
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import lightning as L
@@ -129,17 +130,20 @@ class SeededSamples(Dataset):
 class ResumableLoader(DataLoader):
     """A training DataLoader over :class:`SeededSamples` that Lightning can checkpoint.
 
+    The loader counts the batches it hands out, so its state is its own (no trainer counter):
+    ``state_dict`` gives the epoch being drawn and the samples drawn from it. Iterating is lazy:
+    the sampler's epoch and start are read when the first batch is requested, not when
+    ``iter()`` is called (Lightning creates the iterator of a resumed run before its
+    ``set_epoch``; worker processes would otherwise prefetch from a stale epoch).
+
     Args:
         dataset: the training dataset (its transform may use torch's global generator).
         batch_size: samples per batch.
         seed: base seed of the order and the augmentations.
-        batches_done: returns how many batches of the current epoch the training loop has
-            processed (read from the trainer when a checkpoint is written).
         **kwargs: further DataLoader arguments (workers, pinning, collate).
     """
 
-    def __init__(self, dataset: Dataset, batch_size: int, seed: int,
-                 batches_done: Callable[[], int], **kwargs: Any) -> None:
+    def __init__(self, dataset: Dataset, batch_size: int, seed: int, **kwargs: Any) -> None:
         sampler = EpochSampler(len(dataset), seed, shuffle=True,  # type: ignore[arg-type]
                                drop_last=True, batch_size=batch_size)
         # Its own generator: creating an iterator must not draw from the global one (that
@@ -148,17 +152,32 @@ class ResumableLoader(DataLoader):
         super().__init__(SeededSamples(dataset, seed), batch_size=batch_size, sampler=sampler,
                          drop_last=False, **kwargs)
         self.epoch_sampler = sampler
-        self.batches_done = batches_done
+        self._drawn = (sampler.epoch, 0)  # (epoch, samples handed out in it)
+
+    @override
+    def __iter__(self) -> Iterator[Any]:  # type: ignore[override]
+        return self._batches()
+
+    def _batches(self) -> Iterator[Any]:
+        epoch, drawn = self.epoch_sampler.epoch, self.epoch_sampler.skip
+        self._drawn = (epoch, drawn)
+        for batch in super().__iter__():
+            drawn += self.batch_size or 1  # EpochSampler(drop_last=True): whole batches only
+            self._drawn = (epoch, drawn)
+            yield batch
 
     def state_dict(self) -> dict[str, int]:
-        """Epoch and samples consumed so far in it."""
-        return {"epoch": self.epoch_sampler.epoch,
-                "samples": self.batches_done() * (self.batch_size or 1)}
+        """The epoch being drawn and the samples handed out from it so far."""
+        epoch, drawn = self._drawn
+        if self.epoch_sampler.epoch != epoch:  # a new epoch is set, nothing drawn from it yet
+            epoch, drawn = self.epoch_sampler.epoch, self.epoch_sampler.skip
+        return {"epoch": epoch, "samples": drawn}
 
     def load_state_dict(self, state: dict[str, int]) -> None:
         """Continue epoch ``state["epoch"]`` after its first ``state["samples"]`` samples."""
         self.epoch_sampler.epoch = int(state["epoch"])
         self.epoch_sampler.skip = int(state["samples"])
+        self._drawn = (self.epoch_sampler.epoch, self.epoch_sampler.skip)
 
 
 def _rng_states() -> dict[str, Any]:
@@ -172,13 +191,70 @@ def _rng_states() -> dict[str, Any]:
     return states
 
 
-class RNGStateCallback(L.Callback):
-    """Stores the main process's random generator states in checkpoints and restores them.
+def resume_as_last_step(checkpoint: dict[str, Any]) -> bool:
+    """Turn the loop progress of a checkpoint written after an epoch's training loop ended into
+    that of one written at the end of its last training step (in place, before Lightning
+    restores the loops; returns whether it changed anything).
 
-    (The per-sample augmentations do not need this: :class:`SeededSamples` seeds them.) The
-    states are plain tensors, tuples and ints: the checkpoint still loads with
-    ``weights_only=True``.
+    Lightning (2.6) resumes a checkpoint of the last step exactly: the epoch goes on (it was cut
+    by ``max_steps``) or the next one starts, and no epoch-end hook or validation runs again
+    (both ran before such a save). It does not resume exactly what it writes later:
+
+    * in ``on_train_epoch_end`` (epoch counters ``processed == completed + 1``) it runs the end
+      of that epoch again and counts it processed twice: the sampler epoch (``max_steps`` runs)
+      or ``current_epoch`` (``max_epochs`` runs) is one ahead from then on;
+    * in ``on_train_end`` (``ModelCheckpoint(save_last=True)`` when it has saved nothing else,
+      or ``trainer.save_checkpoint`` after ``fit``; all epoch counters equal) it starts a new
+      epoch after an epoch that ``max_steps`` cut short.
+
+    The states differ in the epoch not yet processed (nor completed, nor in ``"epoch"``), the
+    last batch not yet completed and the logger step of that batch not yet counted.
+
+    Args:
+        checkpoint: a Lightning checkpoint (its ``"loops"`` and ``"epoch"`` are updated).
     """
+    fit = checkpoint.get("loops", {}).get("fit_loop", {})
+    epochs, batches = fit.get("epoch_progress"), fit.get("epoch_loop.batch_progress")
+    if epochs is None or batches is None or batches["current"]["completed"] == 0:
+        return False  # no batch of this epoch completed: nothing to record
+    current = epochs["current"]
+    if current["processed"] == current["completed"] + 1:
+        undone = ("processed",)
+    elif current["started"] == current["processed"] == current["completed"]:
+        undone = ("processed", "completed")
+    else:
+        return False
+    for part in ("current", "total"):
+        for counter in undone:
+            epochs[part][counter] -= 1
+        batches[part]["completed"] -= 1
+    fit["epoch_loop.state_dict"]["_batches_that_stepped"] -= 1
+    checkpoint["epoch"] = current["completed"]  # trainer.current_epoch
+    return True
+
+
+class ExactResume(L.Callback):
+    """What Lightning's own checkpoint state lacks for a bit-identical resume.
+
+    * The main process's random generator states, stored and restored (the per-sample
+      augmentations do not need them: :class:`SeededSamples` seeds those). They are plain
+      tensors, tuples and ints: the checkpoint still loads with ``weights_only=True``.
+    * A checkpoint written after an epoch's training loop ended (in ``on_train_epoch_end``, e.g.
+      the best checkpoint and ``last.ckpt`` after the validation at an epoch's end, or in
+      ``on_train_end``) is resumed as one written at the end of the last training step
+      (:func:`resume_as_last_step`; checkpoints written before this fix included).
+    * A run resumed from the last training step of an epoch starts the next epoch as a new one.
+      Lightning (2.6, ``FitLoop.reset``) counts the finished epoch as done but keeps calling the
+      restart "mid-epoch", so the next epoch would begin without its ``on_train_epoch_start``
+      hooks and without being counted as ready and started.
+    """
+
+    @override
+    def on_train_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        fit = trainer.fit_loop
+        if (fit.restarted_mid_epoch and fit.epoch_loop.restarted_on_train_batch_end
+                and fit.epoch_loop.batch_progress.is_last_batch):
+            fit.reset_restart_stage()
 
     @override
     def on_save_checkpoint(self, trainer: L.Trainer, pl_module: L.LightningModule,
@@ -193,6 +269,7 @@ class RNGStateCallback(L.Callback):
     @override
     def on_load_checkpoint(self, trainer: L.Trainer, pl_module: L.LightningModule,
                            checkpoint: dict[str, Any]) -> None:
+        resume_as_last_step(checkpoint)  # callbacks are restored before the loops
         states = checkpoint.get("md4all_rng_states")
         if states is None:
             return
