@@ -16,6 +16,7 @@ from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer, translated_path
 from md4all.data.nuscenes import NuScenesDepth
 from md4all.data.transforms import SampleTransform, to_tensor_image
+from md4all.eval.metrics import DepthMetrics
 from md4all.losses.supervised import SupervisedLoss
 from md4all.methods.build import build_module
 from md4all.methods.supervised import (
@@ -129,6 +130,23 @@ class TestModule:
         assert depth.shape == (2, 1, 64, 128)
         assert torch.allclose(depth, mirrored.flip(-1), atol=1e-5)
         assert not torch.allclose(depth, single)
+
+    def test_pp_metrics_take_the_mean_of_the_two_depths(self):
+        """``evaluate_batch(..., metrics_pp)``: the pp metrics see AdaBins' flip average, the
+        raw ones the single prediction (val_flip_average=False)."""
+        module = _module().eval()
+        image = torch.rand(2, 3, 64, 128, generator=torch.Generator().manual_seed(3))
+        gt = torch.rand(2, 1, 64, 128, generator=torch.Generator().manual_seed(4)) * 30 + 1
+        batch = {keys.IMAGE: {0: image}, keys.CONDITION: ["night-rain", "day-clear"],
+                 keys.DEPTH_GT: gt}
+        raw, pp = (DepthMetrics(median_scaling=False) for _ in range(2))
+        with torch.no_grad():
+            module.evaluate_batch(batch, raw, pp)
+            mean = flip_average_depth(module.depth_net, image, batch[keys.CONDITION], 0.1, 80.0)
+        expected = DepthMetrics(median_scaling=False)
+        expected.update(mean, gt, batch[keys.CONDITION])
+        assert pp.compute()["all/abs_rel"] == pytest.approx(expected.compute()["all/abs_rel"])
+        assert pp.compute()["all/abs_rel"] != pytest.approx(raw.compute()["all/abs_rel"])
 
     def test_evaluation_clips_to_the_metric_range(self):
         module = _module(eval_min_depth=5.0, eval_max_depth=6.0).eval()
