@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 
 from helpers import run_module
 
@@ -85,3 +86,17 @@ def test_wrongly_laid_out_data_dir_names_the_path(tmp_path: Path) -> None:
                      "trainer.max_steps=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
     assert out.returncode != 0
     assert str(root) in out.stderr and "v1.0-trainval" in out.stderr
+
+
+def test_last_ckpt_is_the_end_of_training(tiny_world: Path, tmp_path: Path) -> None:
+    """Training ends between two saves (step 12; periodic saves at 5 and 10, validation at each
+    epoch's end): last.ckpt still holds step 12, the state a DD teacher and evaluate read."""
+    out = run_module("md4all.train", "dataset=synthetic", *FAST,
+                     f"paths.data_dir={tiny_world.parents[1]}", "dataset.datamodule.batch_size=1",
+                     "trainer.max_steps=12", "trainer.val_check_interval=null",
+                     "trainer.check_val_every_n_epoch=1", "++trainer.limit_val_batches=1",
+                     "callbacks.last_every_n_steps.every_n_train_steps=5",
+                     f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    last = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+    assert last["global_step"] == 12

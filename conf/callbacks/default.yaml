@@ -23,3 +23,12 @@ last_every_n_steps:
   enable_version_counter: false
 exact_resume:
   _target_: md4all.data.sampling.ExactResume
+# last.ckpt once more when training ends (max_steps, max_epochs or max_time), so that it is the
+# end of training even between two periodic saves: what a DD teacher and an evaluation read.
+last_at_train_end:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.run_dir}/checkpoints
+  save_top_k: 0
+  save_last: true
+  every_n_epochs: 0               # no other trigger: only ModelCheckpoint.on_train_end saves
+  enable_version_counter: false
