@@ -18,7 +18,8 @@ from omegaconf import DictConfig, OmegaConf
 from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
 from md4all.cli import hydra_entry_point
 from md4all.methods.build import build_module, resolve_checkpoint
-from md4all.models.pretrained import check_encoder_weights, is_url
+from md4all.models.pretrained import check_encoder_weights
+from md4all.models.weights import is_url
 from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
 
 log = logging.getLogger(__name__)

@@ -171,3 +171,11 @@ def test_table1_smoke_runs_every_row_with_both_family_files(family_files, tiny_w
     assert result.returncode != 0
     assert f"weights.resnet18={family_files['efficientnet_b5_ap']}" in result.stderr
     assert not list((tmp_path / "swapped").rglob("*.ckpt"))
+
+
+def test_a_legacy_format_file_is_checked_too(tmp_path: Path) -> None:
+    """The family check memory-maps the file; a pre-zip (legacy) file cannot be mapped and is
+    read in full instead, as the run reads it."""
+    legacy = tmp_path / "resnet18-legacy.pth"
+    torch.save(ResNetEncoder(18).encoder.state_dict(), legacy, _use_new_zipfile_serialization=False)
+    check_encoder_weights({"resnet18": str(legacy)}, str(legacy))

@@ -451,8 +451,8 @@ def _loads(load: Callable[[], str], what: str, issues: Issues) -> str:
 def encoder_status(key: str, family: str | None, source: str | None, issues: Issues) -> str:
     """A weight file checked as the run checks it (its family's architecture, its SHA-256
     name); a URL only in torch's hub cache (the run downloads it: a warning)."""
-    from md4all.models.pretrained import check_family_file, is_url
-    from md4all.models.weights import cached_url_path, load_state_dict_source
+    from md4all.models.pretrained import check_family_file
+    from md4all.models.weights import cached_url_path, is_url, load_state_dict_source
 
     def check(path: str) -> str:
         if family is None:
@@ -478,7 +478,7 @@ def check_checkpoints(cfg: DictConfig, issues: Issues) -> list[str]:
 
     from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
     from md4all.methods.build import resolve_checkpoint
-    from md4all.models.pretrained import is_url
+    from md4all.models.weights import is_url
 
     def teacher() -> str:
         path = resolve_checkpoint(cfg.method.teacher, cfg.method.get("teacher_checkpoint", "last"))

@@ -13,7 +13,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import urlparse
 
 import torch
 from torch import nn
@@ -26,6 +25,7 @@ from md4all.models.weights import (
     cached_url_path,
     check_fit,
     fetch_url,
+    is_url,
     load_state_dict_source,
 )
 
@@ -50,10 +50,6 @@ FAMILIES: dict[str, EncoderFamily] = {
 }
 
 
-def is_url(source: str) -> bool:
-    return urlparse(source).scheme in ("http", "https")
-
-
 def check_family_file(family: str, source: str, key: str) -> None:
     """Check that a local file loads safely and fits ``family``'s encoder (meta device, no copy).
 
@@ -62,7 +58,7 @@ def check_family_file(family: str, source: str, key: str) -> None:
     """
     spec = FAMILIES[family]
     try:
-        state = load_state_dict_source(source)
+        state = load_state_dict_source(source, mmap=True)  # names and shapes only
     except FileNotFoundError as error:
         raise FileNotFoundError(f"{key}={source}: no such weight file") from error
     except WeightsError as error:

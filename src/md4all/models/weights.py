@@ -51,6 +51,11 @@ def verify_hash(path: Path) -> None:
                            f"{expected} its name promises (corrupt or incomplete download?)")
 
 
+def is_url(source: str | Path) -> bool:
+    """Whether ``source`` is an http(s) URL (else a local path or ``file://`` URL)."""
+    return urlparse(str(source)).scheme in ("http", "https")
+
+
 def cached_url_path(url: str) -> Path:
     """Where torch's hub cache keeps the file of ``url`` (``<hub dir>/checkpoints/<name>``)."""
     return Path(torch.hub.get_dir()) / "checkpoints" / Path(unquote(urlparse(url).path)).name
@@ -75,13 +80,14 @@ def fetch_url(url: str) -> Path:
 
 
 def load_state_dict_source(
-    source: str | Path, map_location: str | torch.device = "cpu"
+    source: str | Path, map_location: str | torch.device = "cpu", mmap: bool = False
 ) -> dict[str, Tensor]:
     """Read a state dict from a local file, a ``file://`` URL or an ``http(s)://`` URL.
 
     URLs are fetched once into torch's hub cache (:func:`fetch_url`); a file whose name carries a
     SHA-256 prefix (``resnet18-f37072fd.pth``) is checked against it. Files are read with
-    ``torch.load(weights_only=True)``. A dict holding a ``"state_dict"`` entry (e.g. a
+    ``torch.load(weights_only=True)`` (``mmap``: memory-mapped, tensors not read until used:
+    enough to check names and shapes). A dict holding a ``"state_dict"`` entry (e.g. a
     Lightning checkpoint without pickled objects) is unwrapped.
 
     Raises:
@@ -90,16 +96,20 @@ def load_state_dict_source(
             by ``torch.load`` or is not a ``str -> Tensor`` dict.
     """
     text = str(source)
-    scheme = urlparse(text).scheme
-    if scheme in ("http", "https"):
+    if is_url(text):
         path = fetch_url(text)
     else:
-        path = Path(unquote(urlparse(text).path)) if scheme == "file" else Path(source)
+        path = Path(unquote(urlparse(text).path)) if text.startswith("file:") else Path(source)
         if not path.is_file():
             raise FileNotFoundError(f"state dict file not found: {path}")
         verify_hash(path)
     try:
-        obj = torch.load(path, map_location=map_location, weights_only=True)
+        try:
+            obj = torch.load(path, map_location=map_location, weights_only=True, mmap=mmap)
+        except RuntimeError as error:
+            if not (mmap and "mmap" in str(error)):  # a legacy (non-zip) file cannot be mapped
+                raise
+            obj = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:
         raise WeightsError(f"cannot read {path} as a torch state dict: {err}") from err
     return _as_state_dict(obj, text)
