@@ -35,7 +35,7 @@ from md4all.cli import (
 from md4all.config import conf_dir
 from md4all.predict import PredictError
 
-HYDRA = ("md4all.train", "md4all.evaluate", "md4all.eval.artifacts", "md4all.translate",
+HYDRA = ("md4all.train", "md4all.evaluate", "md4all.evaluate_artifacts", "md4all.translate",
          "md4all.translation.train")
 
 
@@ -82,7 +82,8 @@ def test_the_crafted_checkpoint_runs_code_when_unpickled(tmp_path: Path) -> None
 # (module, arguments with {evil} {missing} {image} {tmp} placeholders, text the line must hold)
 EVIL, MISSING = "{evil}", "{missing}"
 CHECKPOINT_KEY = {"md4all.train": "ckpt_path", "md4all.evaluate": "checkpoint",
-                  "md4all.eval.artifacts": "checkpoint", "md4all.translate": "translate.checkpoint",
+                  "md4all.evaluate_artifacts": "checkpoint",
+                  "md4all.translate": "translate.checkpoint",
                   "md4all.translation.train": "ckpt_path"}
 CASES = [
     *[(m, [f"{key}={path}"], path) for m, key in CHECKPOINT_KEY.items() for path in (EVIL, MISSING)],
@@ -109,7 +110,7 @@ CASES = [
 FAST = [
     ("md4all.train", ["ckpt_path={evil}"], EVIL),
     ("md4all.evaluate", ["checkpoint={evil}"], EVIL),
-    ("md4all.eval.artifacts", ["nosuchkey=1"], "nosuchkey"),
+    ("md4all.evaluate_artifacts", ["nosuchkey=1"], "nosuchkey"),
     ("md4all.translate", ["trainer.nosuchkey=1"], "trainer.nosuchkey"),
     ("md4all.translation.train", ["ckpt_path={missing}"], MISSING),
     ("md4all.predict", ["{evil}", "{image}", "--out", "{tmp}/out"], EVIL),

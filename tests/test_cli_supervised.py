@@ -50,9 +50,9 @@ def test_evaluate_a_supervised_checkpoint(supervised_run: Path, tiny_world: Path
 
 def test_artifact_evaluation(supervised_run: Path, tiny_world: Path) -> None:
     out_dir = supervised_run.parent / "artifacts"
-    out = run_module("md4all.eval.artifacts", f"checkpoint={supervised_run}", "dataset=synthetic",
-                     *FAST, f"paths.data_dir={tiny_world.parents[1]}", "split=test",
-                     f"hydra.run.dir={out_dir}", cwd=supervised_run.parent)
+    out = run_module("md4all.evaluate_artifacts", f"checkpoint={supervised_run}",
+                     "dataset=synthetic", *FAST, f"paths.data_dir={tiny_world.parents[1]}",
+                     "split=test", f"hydra.run.dir={out_dir}", cwd=supervised_run.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     results = json.loads((out_dir / "artifacts.json").read_text())
     assert results["day-rain:artifact/pixels"] > 0

@@ -1,10 +1,10 @@
 """Depth error where the synthetic rain LiDAR carries planted artifacts, against the true depth.
 
-``python -m md4all.eval.artifacts checkpoint=PATH dataset=synthetic split=test`` (the options of
-``md4all.evaluate``). The synthetic world records, per rain scan, which returns are planted
-artifacts (``lidar_artifacts/samples/LIDAR_TOP/<stem>.npy``, a bool per point of the
-``.pcd.bin``: beams mirrored by the wet road, returning from below it, i.e. too far) and the exact
-dense depth of every key frame (``depth_dense/samples/CAM_FRONT/<stem>.npy``). An *artifact pixel*
+The library of ``python -m md4all.evaluate_artifacts`` (:mod:`md4all.evaluate_artifacts`). The
+synthetic world records, per rain scan, which returns are planted artifacts
+(``lidar_artifacts/samples/LIDAR_TOP/<stem>.npy``, a bool per point of the ``.pcd.bin``: beams
+mirrored by the wet road, returning from below it, i.e. too far) and the exact dense depth of
+every key frame (``depth_dense/samples/CAM_FRONT/<stem>.npy``). An *artifact pixel*
 is a pixel whose LiDAR GT (projected as the reader does, same collision rule) comes from an
 artifact return. A model that learnt the artifacts from rain LiDAR predicts them there.
 
@@ -16,14 +16,12 @@ over the images with such pixels (rows of ``metrics_table``):
 * ``<cond>:lidar_error``: the LiDAR itself vs the true depth there (the planted error);
 * ``<cond>:clean``: prediction vs the true depth at the other LiDAR pixels of the same frames.
 
-Written to ``<run dir>/artifacts.json``.
+The entry point writes them to ``<run dir>/artifacts.json`` (:data:`RESULTS_FILE`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,19 +29,14 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from hydra.utils import instantiate
-from omegaconf import DictConfig
 from torch import Tensor
 
-from md4all.cli import hydra_entry_point
 from md4all.data import keys
 from md4all.data.conditions import DAY_RAIN, NIGHT_RAIN
-from md4all.data.io import read_lidar_bin, write_bytes_atomic
+from md4all.data.io import read_lidar_bin
 from md4all.data.nuscenes import LIDAR, NuScenesDepth, lidar_depth_map
 from md4all.eval.metrics import DepthMetrics
 from md4all.eval.results import metrics_table
-from md4all.methods.build import load_module
-from md4all.runs import claim_run_dir, resolve_device
 
 log = logging.getLogger(__name__)
 
@@ -209,37 +202,3 @@ def _frame_maps(dataset: NuScenesDepth, index: int,
 def artifact_report(results: Mapping[str, float]) -> str:
     """Markdown table of :func:`evaluate_artifacts`' results (one row per condition:region)."""
     return metrics_table(results)
-
-
-def run(cfg: DictConfig) -> dict[str, float]:
-    """Evaluate ``cfg.checkpoint`` on the rain frames of ``cfg.split``; writes artifacts.json."""
-    if cfg.split not in ("val", "test"):
-        raise ValueError(f"split must be 'val' or 'test', got {cfg.split!r}")
-    module = load_module(cfg.checkpoint, cfg.eval.checkpoint,
-                         eval_min_depth=cfg.dataset.eval.min_depth,
-                         eval_max_depth=cfg.dataset.eval.max_depth)
-    run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)  # once the checkpoint loaded safely
-    device = resolve_device("auto")
-    module = module.to(device).eval()
-    datamodule = instantiate(cfg.dataset.datamodule)
-    datamodule.prepare_data()
-    dataset = datamodule.dataset(cfg.split)
-    results = evaluate_artifacts(module_predictor(module), dataset, cfg.dataset.eval.min_depth,
-                                 cfg.dataset.eval.max_depth, device=device)
-    path = run_dir / RESULTS_FILE
-    text = json.dumps(results, indent=1, sort_keys=True)
-    write_bytes_atomic(path, text.encode("utf-8"), overwrite=False)
-    print(f"\n## {cfg.dataset.name} {cfg.split}: rain frames, planted LiDAR artifacts\n")
-    print(artifact_report(results))
-    print(f"written: {path}")
-    return results
-
-
-@hydra_entry_point("md4all.eval.artifacts", "evaluate")
-def main(cfg: DictConfig) -> None:
-    """Hydra entry point (same options as ``md4all.evaluate``)."""
-    run(cfg)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
