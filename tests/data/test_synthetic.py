@@ -22,14 +22,8 @@ from md4all.data.synthetic import (
     plan_scenes,
     read_world_info,
 )
-from md4all.data.synthetic.render import (
-    FrameRenderer,
-    Prisms,
-    SceneTensors,
-    first_hit,
-    line_candidates,
-    occluded,
-)
+from md4all.data.synthetic.raycast import Prisms, SceneTensors, first_hit, line_candidates, occluded
+from md4all.data.synthetic.render import FrameRenderer
 from md4all.data.synthetic.world import (
     CAMERA_ROTATION,
     LIDAR_ROTATION,

@@ -22,7 +22,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from md4all.data.synthetic.render import bloom, blur, rain_streaks, smear_droplets
+from md4all.data.synthetic.image_effects import bloom, blur, rain_streaks, smear_droplets
 from md4all.translation.translators import Translator
 
 _LUMA = (0.299, 0.587, 0.114)

@@ -16,17 +16,14 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from md4all.data.synthetic.render import (
+from md4all.data.synthetic.raycast import (
     Hit,
     SceneTensors,
     cast_lines,
     flatten_hit,
     line_candidates,
-    material_of,
-    puddle_map,
-    road_marking,
-    smoothstep,
 )
+from md4all.data.synthetic.textures import material_of, puddle_map, road_marking, smoothstep
 from md4all.data.synthetic.world import (
     LIDAR_ELEVATION_DEG,
     LIDAR_ROTATION,

@@ -41,7 +41,8 @@ from tqdm import tqdm
 
 from md4all.data.conditions import DAY_RAIN, NIGHT_RAIN
 from md4all.data.synthetic.lidar import scan, scan_seed
-from md4all.data.synthetic.render import FrameRenderer, SceneTensors
+from md4all.data.synthetic.raycast import SceneTensors
+from md4all.data.synthetic.render import FrameRenderer
 from md4all.data.synthetic.world import (
     CAMERA_ROTATION,
     CAMERA_TRANSLATION,
@@ -55,6 +56,7 @@ from md4all.data.synthetic.world import (
     derive_seed,
     plan_scenes,
 )
+from md4all.geometry.rotations import rotation_to_quaternion
 
 log = logging.getLogger(__name__)
 
@@ -86,26 +88,6 @@ _RAIN = (DAY_RAIN, NIGHT_RAIN)
 def make_token(seed: int, *parts: object) -> str:
     """A deterministic 32-hex nuScenes token."""
     return hashlib.md5("/".join(str(p) for p in (seed, *parts)).encode()).hexdigest()
-
-
-def quaternion_from_matrix(rot: np.ndarray) -> list[float]:
-    """``[w, x, y, z]`` (w >= 0) of a 3x3 rotation matrix."""
-    m = np.asarray(rot, dtype=np.float64)
-    trace = np.trace(m)
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q = [0.0] * 4
-        q[0] = (m[k, j] - m[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (m[j, i] + m[i, j]) / s
-        q[1 + k] = (m[k, i] + m[i, k]) / s
-    q = np.array(q) * (1.0 if q[0] >= 0 else -1.0)
-    return [float(v) for v in q / np.linalg.norm(q)]
 
 
 @dataclass
@@ -161,14 +143,14 @@ def render_scene(config: WorldConfig, spec: SceneSpec, root: Path) -> SceneRecor
             "token": cam_cs,
             "sensor_token": make_token(seed, "sensor", CAM),
             "translation": list(CAMERA_TRANSLATION),
-            "rotation": quaternion_from_matrix(CAMERA_ROTATION),
+            "rotation": rotation_to_quaternion(CAMERA_ROTATION).tolist(),
             "camera_intrinsic": config.intrinsics.tolist(),
         },
         {
             "token": lidar_cs,
             "sensor_token": make_token(seed, "sensor", LIDAR),
             "translation": list(LIDAR_TRANSLATION),
-            "rotation": quaternion_from_matrix(LIDAR_ROTATION),
+            "rotation": rotation_to_quaternion(LIDAR_ROTATION).tolist(),
             "camera_intrinsic": [],
         },
     ]
