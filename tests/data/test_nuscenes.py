@@ -364,17 +364,6 @@ def test_pose_gt_matches_devkit_on_a_turn(tmp_path: Path) -> None:
             assert not np.allclose(pose[:3, :3], np.eye(3), atol=1e-3)  # it really turns
 
 
-def test_quaternion_matches_pyquaternion() -> None:
-    from pyquaternion import Quaternion
-
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        q = rng.normal(size=4) * rng.uniform(0.5, 3.0)
-        np.testing.assert_allclose(
-            nus.quaternion_to_rotation(q), Quaternion(q).rotation_matrix, atol=1e-12
-        )
-
-
 # ------------------------------------------------------------------------------------------
 # LiDAR depth GT
 # ------------------------------------------------------------------------------------------

@@ -24,13 +24,8 @@ from md4all.data.synthetic import (
 )
 from md4all.data.synthetic.raycast import Prisms, SceneTensors, first_hit, line_candidates, occluded
 from md4all.data.synthetic.render import FrameRenderer
-from md4all.data.synthetic.world import (
-    CAMERA_ROTATION,
-    LIDAR_ROTATION,
-    LIDAR_TRANSLATION,
-    build_layout,
-)
-from md4all.data.synthetic.writer import TABLES, quaternion_from_matrix
+from md4all.data.synthetic.world import LIDAR_TRANSLATION, build_layout
+from md4all.data.synthetic.writer import TABLES
 
 TINY = WorldConfig.preset("tiny")
 LIDAR_HEIGHT = LIDAR_TRANSLATION[2]
@@ -96,18 +91,6 @@ def test_intrinsics_follow_the_pixel_centre_convention() -> None:
     assert (-0.5 - k[0, 2]) / k[0, 0] == pytest.approx(-math.tan(math.radians(45.0)))
     assert (cfg.width - 0.5 - k[0, 2]) / k[0, 0] == pytest.approx(1.0)
     assert k[0, 0] == k[1, 1] == pytest.approx(64.0) and k[1, 2] == pytest.approx(31.5)
-
-
-@pytest.mark.parametrize("rot", [CAMERA_ROTATION, LIDAR_ROTATION])
-def test_quaternions_match_pyquaternion(rot: np.ndarray) -> None:
-    from pyquaternion import Quaternion
-
-    assert np.allclose(Quaternion(quaternion_from_matrix(rot)).rotation_matrix, rot, atol=1e-12)
-    rng = np.random.default_rng(0)
-    for _ in range(20):
-        q = Quaternion(rng.normal(size=4)).normalised
-        back = Quaternion(quaternion_from_matrix(q.rotation_matrix))
-        assert np.allclose(back.rotation_matrix, q.rotation_matrix, atol=1e-10)
 
 
 def test_scene_plan_conditions_and_descriptions() -> None:

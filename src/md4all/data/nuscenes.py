@@ -50,6 +50,7 @@ from md4all.data.conditions import (
 from md4all.data.image_cache import ResizedImageCache
 from md4all.data.io import read_image, read_lidar_bin, write_json_atomic
 from md4all.data.transforms import scale_intrinsics
+from md4all.geometry.rotations import quaternion_to_rotation
 
 log = logging.getLogger(__name__)
 
@@ -197,18 +198,6 @@ def condition_of_test_scene(first_camera_filename: str) -> str:
 # --------------------------------------------------------------------------------------------
 # Geometry
 # --------------------------------------------------------------------------------------------
-
-
-def quaternion_to_rotation(q: Sequence[float]) -> np.ndarray:
-    """Unit rotation ``[3,3]`` float64 from a quaternion ``[w, x, y, z]`` (normalised first)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def pose_matrix(translation: Sequence[float], rotation: Sequence[float]) -> np.ndarray:

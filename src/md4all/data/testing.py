@@ -13,8 +13,8 @@
   a point nearer than 1 m, points at the image border, and clutter (some behind the camera);
   there are no LiDAR sweeps (md4all never reads them).
 
-The geometry here is built from rotation matrices and angles, independently of the reader's
-quaternion code; the quaternions are only written to the tables.
+The geometry here is built from rotation matrices and angles; the quaternions are only written
+to the tables (the devkit tests read them back with pyquaternion, not with md4all's code).
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import numpy as np
 
 from md4all.data.io import write_image_atomic, write_json_atomic, write_lidar_bin
 from md4all.data.nuscenes import CAMERA, LIDAR, normalize_version
+from md4all.geometry.rotations import rotation_to_quaternion
 
 KEY_PERIOD_US = 500_000  # key frames (samples) at 2 Hz
 LIDAR_OFFSET_US = -21_000  # the LiDAR key frame is 21 ms before the camera key frame
@@ -107,25 +108,6 @@ def _se3(R: np.ndarray, t: Sequence[float]) -> np.ndarray:
     T[:3, :3] = R
     T[:3, 3] = t
     return T
-
-
-def matrix_to_quaternion(R: np.ndarray) -> list[float]:
-    """``[w, x, y, z]`` (w >= 0) of a ``[3,3]`` rotation matrix (Shepperd's method)."""
-    trace = np.trace(R)
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.asarray(q) * (1.0 if q[0] >= 0 else -1.0)
-    return [float(x) for x in q]
 
 
 def intrinsic_of(calib: Calibration, image_size: tuple[int, int]) -> np.ndarray:
@@ -210,12 +192,12 @@ class _Builder:
         cs_cam = self.add("calibrated_sensor", token=self.token("cs"),
                           sensor_token=self.sensors[CAMERA]["token"],
                           translation=list(calib.cam_translation),
-                          rotation=matrix_to_quaternion(camera_to_ego(calib)[:3, :3]),
+                          rotation=rotation_to_quaternion(camera_to_ego(calib)[:3, :3]).tolist(),
                           camera_intrinsic=K.tolist())  # fmt: skip
         cs_lidar = self.add("calibrated_sensor", token=self.token("cs"),
                             sensor_token=self.sensors[LIDAR]["token"],
                             translation=list(calib.lidar_translation),
-                            rotation=matrix_to_quaternion(lidar_to_ego(calib)[:3, :3]),
+                            rotation=rotation_to_quaternion(lidar_to_ego(calib)[:3, :3]).tolist(),
                             camera_intrinsic=[])  # fmt: skip
         samples = [self.token("sample") for _ in range(samples_per_scene)]
 
@@ -223,7 +205,7 @@ class _Builder:
             E = _ego_pose_at(spec, index, (ts - start) * 1e-6)
             token = self.token("ego")
             self.add("ego_pose", token=token, timestamp=ts, translation=E[:3, 3].tolist(),
-                     rotation=matrix_to_quaternion(E[:3, :3]))  # fmt: skip
+                     rotation=rotation_to_quaternion(E[:3, :3]).tolist())  # fmt: skip
             return token, E
 
         # CAM_FRONT: key frames every n-th frame; a sweep belongs to the sample after it.

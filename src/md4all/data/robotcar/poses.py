@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from md4all.data.robotcar.formats import VisualOdometry
+from md4all.geometry.rotations import quaternion_to_rotation, rotation_to_quaternion, slerp
 
 
 def euler_to_so3(rpy: Sequence[float]) -> np.ndarray:
@@ -42,54 +43,6 @@ def build_se3(components: Sequence[float]) -> np.ndarray:
     T[:3, :3] = euler_to_so3(components[3:])
     T[:3, 3] = components[:3]
     return T
-
-
-def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion ``[w, x, y, z]`` (w >= 0) of a ``[3,3]`` rotation."""
-    m = np.asarray(R, dtype=np.float64)
-    candidates = np.array([
-        1 + m[0, 0] + m[1, 1] + m[2, 2],
-        1 + m[0, 0] - m[1, 1] - m[2, 2],
-        1 - m[0, 0] + m[1, 1] - m[2, 2],
-        1 - m[0, 0] - m[1, 1] + m[2, 2],
-    ])
-    i = int(np.argmax(candidates))
-    s = 2.0 * math.sqrt(max(candidates[i], 1e-300))
-    if i == 0:
-        q = [s / 4, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif i == 1:
-        q = [(m[2, 1] - m[1, 2]) / s, s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif i == 2:
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s]
-    else:
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4]
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return q if q[0] >= 0 else -q
-
-
-def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
-    """``[3,3]`` rotation of a quaternion ``[w, x, y, z]`` (normalised first)."""
-    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, fraction: float) -> np.ndarray:
-    """Spherical interpolation of unit quaternions along the shorter arc."""
-    dot = float(np.dot(q0, q1))
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 1 - 1e-12:
-        q = (1 - fraction) * q0 + fraction * q1
-    else:
-        theta = math.acos(min(dot, 1.0))
-        q = (math.sin((1 - fraction) * theta) * q0 + math.sin(fraction * theta) * q1) \
-            / math.sin(theta)
-    return q / np.linalg.norm(q)
 
 
 class PoseTrack:
