@@ -13,7 +13,6 @@ from md4all.data.transforms import (
     SampleTransform,
     apply_color_jitter,
     resize_image,
-    scale_intrinsics,
 )
 
 
@@ -32,13 +31,6 @@ def _raw_item(h: int = 90, w: int = 160) -> dict:
 
 
 class TestIntrinsics:
-    def test_scaling_rows(self) -> None:
-        K = _raw_item()[keys.K]
-        scaled = scale_intrinsics(K, 0.5, 0.25)
-        assert scaled[0, 0] == 50.0 and scaled[0, 2] == 40.0
-        assert scaled[1, 1] == 27.5 and scaled[1, 2] == 11.25
-        assert scaled[2, 2] == 1.0 and K[0, 0] == 100.0  # input untouched
-
     def test_transform_scales_K_to_network_size(self) -> None:
         sample = SampleTransform(64, 128)(_raw_item())
         assert torch.allclose(sample[keys.K][0, 0], torch.tensor(100.0 * 128 / 160))

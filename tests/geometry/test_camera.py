@@ -1,17 +1,33 @@
-"""Tests for md4all.geometry.camera: pixel grid, back-projection, projection."""
+"""Tests for md4all.geometry.camera: intrinsics scaling, pixel grid, back-projection, projection."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
-from md4all.geometry.camera import backproject, pixel_grid, project
+from md4all.geometry.camera import backproject, pixel_grid, project, scale_intrinsics
 
 
 def intrinsics(fx: float, fy: float, cx: float, cy: float, batch: int = 1) -> torch.Tensor:
     K = torch.eye(4, dtype=torch.float64)
     K[0, 0], K[1, 1], K[0, 2], K[1, 2] = fx, fy, cx, cy
     return K.expand(batch, 4, 4).clone()
+
+
+class TestScaleIntrinsics:
+    def test_scaling_rows(self) -> None:
+        K = np.eye(4)
+        K[0, 0], K[1, 1], K[0, 2], K[1, 2] = 100.0, 110.0, 80.0, 45.0
+        scaled = scale_intrinsics(K, 0.5, 0.25)
+        assert scaled[0, 0] == 50.0 and scaled[0, 2] == 40.0
+        assert scaled[1, 1] == 27.5 and scaled[1, 2] == 11.25
+        assert scaled[2, 2] == 1.0 and K[0, 0] == 100.0  # input untouched
+
+    def test_3x3(self) -> None:
+        K = np.array([[10.0, 0.0, 4.0], [0.0, 20.0, 3.0], [0.0, 0.0, 1.0]])
+        scaled = scale_intrinsics(K, 2.0, 0.5)
+        np.testing.assert_array_equal(scaled, [[20.0, 0.0, 8.0], [0.0, 10.0, 1.5], [0.0, 0.0, 1.0]])
 
 
 class TestPixelGrid:

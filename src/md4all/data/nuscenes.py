@@ -49,7 +49,7 @@ from md4all.data.conditions import (
 )
 from md4all.data.image_cache import ResizedImageCache
 from md4all.data.io import read_image, read_lidar_bin, write_json_atomic
-from md4all.data.transforms import scale_intrinsics
+from md4all.geometry.camera import scale_intrinsics
 from md4all.geometry.rotations import quaternion_to_rotation
 
 log = logging.getLogger(__name__)

@@ -22,6 +22,7 @@ from md4all.data import keys
 from md4all.data.augment import HeavyNoise, RandomErasing
 from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer, translated_path
+from md4all.geometry.camera import scale_intrinsics
 
 
 def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -31,19 +32,6 @@ def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
     shrinking = height < image.shape[0] or width < image.shape[1]
     interpolation = cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR
     return cv2.resize(image, (width, height), interpolation=interpolation)
-
-
-def scale_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
-    """Scale a ``[4,4]`` (or ``[3,3]``) intrinsic matrix: row 0 by ``sx``, row 1 by ``sy``.
-
-    This is the authors' rule (spec §2.7, no half-pixel correction): with pixel centres at
-    integer coordinates it is exact for a resize that maps the image borders onto each other
-    only up to half a pixel, which is what every md4all checkpoint was trained with.
-    """
-    scaled = np.array(K, dtype=np.float64, copy=True)
-    scaled[0, :3] *= sx
-    scaled[1, :3] *= sy
-    return scaled
 
 
 def to_tensor_image(image: np.ndarray) -> Tensor:

@@ -1,4 +1,4 @@
-"""Pinhole camera maths: pixel grid, back-projection and projection (spec §7).
+"""Pinhole camera maths: intrinsics scaling, pixel grid, back-projection, projection (spec §7).
 
 Conventions (the authors' and Monodepth2's): pixel centres sit at integer coordinates,
 ``x = 0..W-1`` (columns) and ``y = 0..H-1`` (rows); intrinsics ``K`` and poses ``T`` are
@@ -16,10 +16,24 @@ Example:
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from kornia.geometry.conversions import normalize_pixel_coordinates
 from kornia.geometry.grid import create_meshgrid
 from torch import Tensor
+
+
+def scale_intrinsics(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """Scale a ``[4,4]`` (or ``[3,3]``) intrinsic matrix: row 0 by ``sx``, row 1 by ``sy``.
+
+    This is the authors' rule (spec §2.7, no half-pixel correction): with pixel centres at
+    integer coordinates it is exact for a resize that maps the image borders onto each other
+    only up to half a pixel, which is what every md4all checkpoint was trained with.
+    """
+    scaled = np.array(K, dtype=np.float64, copy=True)
+    scaled[0, :3] *= sx
+    scaled[1, :3] *= sy
+    return scaled
 
 
 def _check_matrices(name: str, matrix: Tensor, batch: int) -> None:
