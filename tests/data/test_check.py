@@ -1,5 +1,5 @@
 """``python -m md4all.data check``: the preflight report on the nuScenes, RobotCar and synthetic
-fixtures, complete and with files deleted or truncated (md4all.data.check)."""
+fixtures, complete and with files deleted or truncated (md4all.check)."""
 
 from __future__ import annotations
 

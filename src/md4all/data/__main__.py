@@ -155,7 +155,7 @@ def _run_check(args: argparse.Namespace) -> int:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
-    from md4all.data.check import MIN_FREE_GB, run_check
+    from md4all.check import MIN_FREE_GB, run_check
 
     try:
         if args.sample is not None and args.sample < 1:
