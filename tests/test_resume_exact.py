@@ -20,7 +20,8 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from md4all.config import conf_dir
-from md4all.data.sampling import EpochSampler, ResumableLoader, resume_as_last_step
+from md4all.callbacks import resume_as_last_step
+from md4all.data.sampling import EpochSampler, ResumableLoader
 from md4all.train import train
 from test_resume_distributed import FAST, KILLER, _run
 

@@ -12,7 +12,7 @@ lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch
 # Exact resume: last.ckpt every N training steps as well (a run killed at any point loses at most
-# N steps), holding the main process's random generator states (md4all.data.sampling.ExactResume,
+# N steps), holding the main process's random generator states (md4all.callbacks.ExactResume,
 # which also corrects Lightning's resume of checkpoints written at an epoch's end).
 last_every_n_steps:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
@@ -22,7 +22,7 @@ last_every_n_steps:
   every_n_train_steps: 100
   enable_version_counter: false
 exact_resume:
-  _target_: md4all.data.sampling.ExactResume
+  _target_: md4all.callbacks.ExactResume
 # last.ckpt once more when training ends (max_steps, max_epochs or max_time), so that it is the
 # end of training even between two periodic saves: what a DD teacher and an evaluation read.
 last_at_train_end:
