@@ -103,18 +103,12 @@ def dataset_root(dataset: Dataset) -> Path:
 
 
 def frame_filenames(dataset: Dataset, i: int) -> dict[int, str] | None:
-    """Frame id -> relative path of item ``i`` without reading images (known readers), else None."""
-    samples = getattr(dataset, "samples", None)
-    if not isinstance(samples, list):
+    """Frame id -> path (relative to the dataroot) of item ``i`` without reading images: the
+    reader's ``filenames(i)`` (NuScenesDepth, RobotCarDepth); None for a reader without it."""
+    filenames = getattr(dataset, "filenames", None)
+    if not callable(filenames):
         return None
-    record = samples[i]
-    if "filenames" in record:  # NuScenesDepth (and the synthetic world)
-        return {int(f): str(name) for f, name in record["filenames"].items()}
-    if "frames" in record and "scene" in record:  # RobotCarDepth
-        from md4all.data.robotcar.prepare import rgb_relpath
-
-        return {int(f): str(rgb_relpath(record["scene"], t)) for f, t in record["frames"].items()}
-    return None
+    return {int(f): str(name) for f, name in filenames(i).items()}
 
 
 def _chunks(seq: Sequence[int], size: int) -> Iterator[Sequence[int]]:
