@@ -8,6 +8,7 @@ import torch.nn.functional as F
 from kornia.filters import box_blur
 
 from md4all.ops import (
+    bin_centers,
     box_mean,
     box_mean_adjoint,
     fold_reflection,
@@ -147,3 +148,9 @@ class TestUpsampleNearest2x:
         torch._dynamo.reset()
         self._check(torch.compile(upsample_nearest2x, backend="eager", fullgraph=True),
                     channels_last)
+
+
+class TestBinCenters:
+    def test_known_values(self) -> None:
+        edges = torch.tensor([[0.0, 1.0, 3.0, 7.0], [1.0, 2.0, 2.5, 4.5]], dtype=torch.float64)
+        assert bin_centers(edges).tolist() == [[0.5, 2.0, 5.0], [1.5, 2.25, 3.5]]

@@ -4,6 +4,9 @@ PyTorch's CPU kernels for ``reflection_pad2d`` backward and ``avg_pool2d`` backw
 next to a copy, and a 3x3 box mean built from them (as SSIM needs, spec §8.2) dominated the
 loss. The functions here compute exactly the same values; only their gradients are cheaper.
 ``tests/test_ops.py`` checks both against PyTorch's own operations in float64.
+
+It also holds :func:`bin_centers`, the AdaBins bin midpoints that the model and the
+supervised loss share (so ``losses/`` need not import ``models/``).
 """
 
 from __future__ import annotations
@@ -166,3 +169,8 @@ def upsample_nearest2x(x: Tensor) -> Tensor:
         return up.reshape(batch, 2 * height, 2 * width, channels).permute(0, 3, 1, 2)
     up = x[:, :, :, None, :, None].expand(batch, channels, height, 2, width, 2)
     return up.reshape(batch, channels, 2 * height, 2 * width)
+
+
+def bin_centers(bin_edges: Tensor) -> Tensor:
+    """``[B,n+1]`` bin edges -> ``[B,n]`` midpoints (AdaBins' bin centres)."""
+    return 0.5 * (bin_edges[:, :-1] + bin_edges[:, 1:])

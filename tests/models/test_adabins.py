@@ -13,11 +13,11 @@ from md4all.models.adabins import (
     MiniViT,
     PixelWiseDotProduct,
     adabins_state_dict,
-    bin_centers,
     load_adabins_checkpoint,
 )
 from md4all.models.efficientnet import EfficientNet, parameter_count
 from md4all.models.normalization import InputNormalizer
+from md4all.ops import bin_centers
 
 
 def tiny(**kwargs) -> AdaBins:
@@ -110,10 +110,6 @@ class TestBins:
         assert torch.allclose(edges[:, -1], torch.full((2,), 40.0))
         centres = bin_centers(edges)
         assert torch.all(depth >= centres.min() - 1e-5) and torch.all(depth <= centres.max() + 1e-5)
-
-    def test_bin_centres_known_values(self):
-        edges = torch.tensor([[0.0, 1.0, 3.0, 7.0]], dtype=torch.float64)
-        assert bin_centers(edges).tolist() == [[0.5, 2.0, 5.0]]
 
     def test_depth_is_the_probability_weighted_centre_sum(self):
         net = tiny().eval()

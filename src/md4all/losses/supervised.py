@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from md4all.models.adabins import bin_centers
+from md4all.ops import bin_centers
 
 log = logging.getLogger(__name__)
 

@@ -25,6 +25,7 @@ from torch import Tensor, nn
 from md4all.models.efficientnet import EfficientNet
 from md4all.models.normalization import InputNormalizer
 from md4all.models.weights import load_matching
+from md4all.ops import bin_centers
 
 NORMS = ("linear", "softmax", "sigmoid")
 BIN_WIDTH_EPS = 0.1  # added to the relu'd regressor output in the 'linear' norm (spec A.4)
@@ -215,11 +216,6 @@ class AdaBinsEncoder(nn.Module):
 
     def forward(self, x: Tensor) -> list[Tensor]:
         return self.original_model(x)
-
-
-def bin_centers(bin_edges: Tensor) -> Tensor:
-    """``[B,n+1]`` edges -> ``[B,n]`` midpoints."""
-    return 0.5 * (bin_edges[:, :-1] + bin_edges[:, 1:])
 
 
 class AdaBins(nn.Module):
