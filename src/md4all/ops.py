@@ -19,11 +19,22 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+#: The two implementations of the loss's hot spots (SSIM, warping): ``fast``, the hand-fused
+#: kernels (this module's box means, hand-written backward passes), and ``reference``, the
+#: readable kornia composition they are pinned to by float64 parity tests.
+KERNELS = ("fast", "reference")
+
+
+def check_kernels(kernels: str) -> None:
+    """Raise a ValueError unless ``kernels`` is one of :data:`KERNELS`."""
+    if kernels not in KERNELS:
+        raise ValueError(f"kernels must be one of {KERNELS}, got {kernels!r}")
+
 
 @functools.cache
 def compiled(fn: Callable[..., Any]) -> Callable[..., Any]:
     """``torch.compile(fn, fullgraph=True)``, made once per function (Inductor compiles once
-    per input shape): the loss terms' kernels under ``trainer.compile=true``."""
+    per input shape): the loss terms' kernels under ``run.compile=true``."""
     return torch.compile(fn, fullgraph=True)
 
 

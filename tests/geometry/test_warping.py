@@ -9,7 +9,12 @@ import pytest
 import torch
 from kornia.geometry.depth import warp_frame_depth
 
-from md4all.geometry.warping import disp_to_depth, warp_image
+from md4all.geometry.warping import (
+    disp_to_depth,
+    sampling_grid,
+    sampling_grid_reference,
+    warp_image,
+)
 
 
 def intrinsics(fx: float, fy: float, cx: float, cy: float, batch: int = 1) -> torch.Tensor:
@@ -136,3 +141,67 @@ class TestWarpImage:
         K = intrinsics(1.0, 1.0, 0.0, 0.0)
         with pytest.raises(ValueError, match="must share H and W"):
             warp_image(torch.ones(1, 3, 4, 4), torch.ones(1, 1, 4, 5), K, K, K)
+
+
+class TestFastEqualsReference:
+    """``kernels="fast"`` (camera.py's matrix products + grid_sample) equals the kornia
+    composition (``kernels="reference"``) in float64: grids, warped images and gradients."""
+
+    @staticmethod
+    def case() -> tuple[torch.Tensor, ...]:
+        gen = torch.Generator().manual_seed(5)
+        K = intrinsics(6.0, 5.0, 3.4, 2.6, batch=2)
+        image = torch.rand(2, 3, 6, 8, dtype=torch.float64, generator=gen)
+        depth = torch.rand(2, 1, 6, 8, dtype=torch.float64, generator=gen) * 4 + 2
+        T = torch.stack(
+            [pose(0.02, -0.05, 0.01, (0.3, -0.1, 0.2)), pose(-0.03, 0.04, 0.02, (-0.4, 0.05, -0.3))]
+        )
+        return image, depth, T, K
+
+    def test_grids_agree(self) -> None:
+        _, depth, T, K = self.case()
+        fast = sampling_grid(depth, T, K, torch.linalg.inv(K))
+        reference = sampling_grid_reference(depth, T, K)
+        assert reference.shape == (2, 6, 8, 2)
+        torch.testing.assert_close(fast, reference, rtol=1e-12, atol=1e-12)
+
+    def test_the_projection_carries_monodepth2s_eps(self) -> None:
+        # A point 1e-7 m in front of the camera is projected at (z u, z v) / (z + 1e-7):
+        # half way to the principal point, not at the exact (u, v) an eps-free divide gives.
+        K = intrinsics(4.0, 4.0, 1.0, 1.0)
+        depth = torch.full((1, 1, 3, 3), 1e-7, dtype=torch.float64)
+        identity = torch.eye(4, dtype=torch.float64)[None]
+        # back to pixels: (g + 1) (W - 1) / 2 = g + 1 on a 3x3 image
+        pixels = sampling_grid_reference(depth, identity, K) + 1
+        u = torch.tensor([0.0, 1.0, 2.0], dtype=torch.float64)
+        torch.testing.assert_close(pixels[0, 0, :, 0], u / 2, rtol=1e-9, atol=1e-12)
+        fast = sampling_grid(depth, identity, K, torch.linalg.inv(K)) + 1
+        torch.testing.assert_close(pixels, fast, rtol=1e-9, atol=1e-12)
+
+    @pytest.mark.parametrize("padding_mode", ["zeros", "border", "reflection"])
+    def test_values_and_gradients(self, padding_mode: str) -> None:
+        image, depth, T, K = self.case()
+        weights = torch.randn(2, 3, 6, 8, dtype=torch.float64,
+                              generator=torch.Generator().manual_seed(6))
+        results = {}
+        for kernels in ("fast", "reference"):
+            leaves = [t.clone().requires_grad_() for t in (image, depth, T)]
+            warped = warp_image(leaves[0], leaves[1], leaves[2], K, torch.linalg.inv(K),
+                                padding_mode, kernels=kernels)
+            (warped * weights).sum().backward()
+            results[kernels] = [warped.detach()] + [leaf.grad for leaf in leaves]
+        fast, reference = results["fast"], results["reference"]
+        if padding_mode == "zeros":
+            assert (fast[0] == 0).any()  # some pixels leave the image: the padding matters
+        for name, ours, theirs in zip(("warped", "image grad", "depth grad"), fast[:3],
+                                      reference[:3], strict=True):
+            torch.testing.assert_close(ours, theirs, rtol=1e-9, atol=1e-12, msg=name)
+        # T's last row is constant for a rigid pose: the fast path leaves its gradient at 0,
+        # kornia's transform_points divides by it (w = 1) and gives it one.
+        torch.testing.assert_close(fast[3][:, :3], reference[3][:, :3], rtol=1e-9, atol=1e-12)
+        assert fast[3][:, 3].abs().max() == 0 and reference[3][:, 3].abs().max() > 0
+
+    def test_unknown_kernels_are_refused(self) -> None:
+        image, depth, T, K = self.case()
+        with pytest.raises(ValueError, match="kernels must be one of"):
+            warp_image(image, depth, T, K, torch.linalg.inv(K), kernels="kornia")

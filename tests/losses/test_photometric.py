@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from md4all.losses.photometric import (
-    _ssim_reference,
     key_statistics,
     min_reprojection,
     photometric_error,
     ssim,
+    ssim_reference,
 )
 
 C1, C2 = 0.01**2, 0.03**2
@@ -97,7 +97,7 @@ class TestSSIMToKey:
 
     def test_values_equal_the_reference(self) -> None:
         x, y = self.pair()
-        torch.testing.assert_close(ssim(x, y), _ssim_reference(x, y, 0.01**2, 0.03**2))
+        torch.testing.assert_close(ssim(x, y), ssim_reference(x, y, 0.01**2, 0.03**2))
         torch.testing.assert_close(ssim(x, key_statistics(y)), ssim(x, y), rtol=0, atol=0)
 
     def test_gradient_equals_the_reference(self) -> None:
@@ -106,7 +106,7 @@ class TestSSIMToKey:
         ours = x.clone().requires_grad_()
         (ssim(ours, key_statistics(y)) * weights).sum().backward()
         ref = x.clone().requires_grad_()
-        (_ssim_reference(ref, y, 0.01**2, 0.03**2) * weights).sum().backward()
+        (ssim_reference(ref, y, 0.01**2, 0.03**2) * weights).sum().backward()
         torch.testing.assert_close(ours.grad, ref.grad, rtol=1e-9, atol=1e-12)
 
     def test_gradcheck(self) -> None:
@@ -122,7 +122,7 @@ class TestSSIMToKey:
         ours = x.clone().requires_grad_()
         ssim(ours, key_statistics(x)).sum().backward()
         ref = x.clone().requires_grad_()
-        _ssim_reference(ref, x, 0.01**2, 0.03**2).sum().backward()
+        ssim_reference(ref, x, 0.01**2, 0.03**2).sum().backward()
         torch.testing.assert_close(ours.grad, ref.grad, rtol=1e-9, atol=1e-12)
 
     def test_identical_images_distance_is_exactly_zero(self) -> None:
@@ -136,6 +136,71 @@ class TestSSIMToKey:
         assert y.grad is not None and y.grad.abs().sum() > 0
         with pytest.raises(ValueError, match="without gradient"):
             key_statistics(y)
+
+
+class TestSSIMReference:
+    """The kornia box-blur reference itself: known values, the loop, its errors."""
+
+    def test_parity_with_loop(self) -> None:
+        x, y = TestSSIMToKey.pair()
+        out = ssim_reference(x, y)
+        for b in range(2):
+            np.testing.assert_allclose(out[b].numpy(), reference_ssim(x[b].numpy(), y[b].numpy()),
+                                       rtol=1e-10, atol=1e-12)
+
+    def test_constant_images_closed_form(self) -> None:
+        x = torch.full((1, 2, 4, 4), 0.2, dtype=torch.float64)
+        y = torch.full((1, 2, 4, 4), 0.6, dtype=torch.float64)
+        expected = (1 - (2 * 0.2 * 0.6 + C1) / (0.2**2 + 0.6**2 + C1)) / 2
+        torch.testing.assert_close(ssim_reference(x, y), torch.full_like(x, expected))
+
+    def test_gradcheck_for_both_images(self) -> None:
+        x, y = TestSSIMToKey.pair()
+        x = x[:1, :2, :4, :5].clone().requires_grad_()
+        y = y[:1, :2, :4, :5].clone().requires_grad_()
+        assert torch.autograd.gradcheck(ssim_reference, (x, y))
+
+    def test_bad_shapes(self) -> None:
+        with pytest.raises(ValueError, match="ssim_reference needs two"):
+            ssim_reference(torch.zeros(1, 3, 4, 4), torch.zeros(1, 3, 4, 5))
+        with pytest.raises(ValueError, match="H, W >= 2"):
+            ssim_reference(torch.zeros(1, 3, 1, 4), torch.zeros(1, 3, 1, 4))
+
+
+class TestFastEqualsReference:
+    """``kernels="fast"`` (eager and compiled) equals ``kernels="reference"`` in float64."""
+
+    def test_values_and_gradient(self) -> None:
+        x, y = TestCompiledPhotometricError.pair(torch.float64)
+        weights = torch.randn(2, 1, 12, 20, dtype=torch.float64,
+                              generator=torch.Generator().manual_seed(8))
+        results = {}
+        for name, target, kernels in (("fast", key_statistics(y), "fast"),
+                                      ("fast, image target", y, "fast"),
+                                      ("reference", y, "reference"),
+                                      ("reference, key target", key_statistics(y), "reference")):
+            pred = x.clone().requires_grad_()
+            error = photometric_error(pred, target, 0.85, kernels=kernels)
+            (error * weights).sum().backward()
+            results[name] = (error.detach(), pred.grad)
+        for name, (error, grad) in results.items():
+            torch.testing.assert_close(error, results["reference"][0], rtol=1e-10, atol=1e-12,
+                                       msg=name)
+            torch.testing.assert_close(grad, results["reference"][1], rtol=1e-9, atol=1e-12,
+                                       msg=name)
+
+    def test_the_key_statistics_constants_reach_the_reference(self) -> None:
+        x, y = TestSSIMToKey.pair()
+        key = key_statistics(y, c1=0.05, c2=0.1)
+        torch.testing.assert_close(photometric_error(x, key, 1.0, kernels="reference"),
+                                   ssim_reference(x, y, 0.05, 0.1).mean(dim=1, keepdim=True))
+        torch.testing.assert_close(photometric_error(x, key, 1.0, kernels="fast"),
+                                   photometric_error(x, key, 1.0, kernels="reference"))
+
+    def test_unknown_kernels_are_refused(self) -> None:
+        x, y = TestSSIMToKey.pair()
+        with pytest.raises(ValueError, match=r"kernels must be one of \('fast', 'reference'\)"):
+            photometric_error(x, y, kernels="fused")
 
 
 class TestPhotometricError:

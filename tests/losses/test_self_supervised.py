@@ -172,6 +172,30 @@ class TestSelfSupervisedLoss:
         for fid, T in poses.items():
             assert T.grad is not None and T.grad[0, :3, 3].abs().sum() > 0, f"no grad for {fid}"
 
+    def test_reference_kernels_equal_the_fast_ones(self) -> None:
+        """The whole loss and its gradients for disparities and poses (their rigid part) on
+        ``kernels="reference"`` (kornia) equal ``kernels="fast"``, float64."""
+        images, poses = scene()
+        K = intrinsics()
+        gen = torch.Generator().manual_seed(0)
+        disps = [d * (0.8 + 0.4 * torch.rand(d.shape, dtype=torch.float64, generator=gen))
+                 for d in disps_at(DEPTH)]
+        results = {}
+        for kernels in ("fast", "reference"):
+            leaves = [d.clone().requires_grad_() for d in disps]
+            moved = {fid: T.clone().requires_grad_() for fid, T in poses.items()}
+            loss = SelfSupervisedLoss(velocity_weight=0.0, smoothness_weight=0.1,
+                                      padding_mode="border", kernels=kernels)
+            out = loss(images, leaves, moved, K, torch.linalg.inv(K))
+            out["loss"].backward()
+            results[kernels] = ([out["loss"].detach(), out["automask_fraction"]]
+                                + [leaf.grad for leaf in leaves]
+                                + [T.grad[:, :3] for T in moved.values()])
+        for ours, reference in zip(results["fast"], results["reference"], strict=True):
+            torch.testing.assert_close(ours, reference, rtol=1e-9, atol=1e-12)
+        with pytest.raises(ValueError, match="kernels must be one of"):
+            SelfSupervisedLoss(kernels="compiled")
+
     def test_velocity_needs_pose_gt(self) -> None:
         images, poses = scene()
         K = intrinsics()

@@ -1,15 +1,20 @@
 """Photometric reconstruction error: SSIM + L1 and the per-pixel minimum (spec §8.2).
 
 The maths is Monodepth2's, as used by md4all: SSIM over a 3x3 box window with reflection
-padding (kornia's ``ssim`` uses a Gaussian window, so the reference is built here from
-``kornia.filters.box_blur``), the distance ``clamp((1 - SSIM) / 2, 0, 1)`` and
-``alpha * SSIM + (1 - alpha) * L1``, both averaged over channels.
+padding, the distance ``clamp((1 - SSIM) / 2, 0, 1)`` and ``alpha * SSIM + (1 - alpha) * L1``,
+both averaged over channels.
+
+Two implementations compute it (``kernels``, see :data:`md4all.ops.KERNELS`). The reference,
+:func:`ssim_reference`, is the maths as written: window means from
+``kornia.filters.box_blur(..., border_type="reflect")`` (kornia's own ``ssim`` uses a Gaussian
+window) and plain autograd. The fast path, the default, computes the same values on the kernels
+below; the float64 parity tests pin it to the reference.
 
 Every training step compares one key image with many others (each reference frame warped at
 every scale, and unwarped), so the key's window statistics are computed once
 (:func:`key_statistics`) and the comparison runs through an autograd function with a
 hand-written backward pass (:class:`_SSIMToKey`): same values, a fraction of the work.
-With ``compiled=True`` (what ``trainer.compile=true`` turns on) :func:`photometric_error`
+With ``compiled=True`` (what ``run.compile=true`` turns on) :func:`photometric_error`
 against a key goes one step further (:class:`_PhotometricToKey`): SSIM and L1 in one function
 whose element-wise stages run as ``torch.compile``-d (Inductor) loops; it stores only the three
 box-mean maps and recomputes SSIM's factors from them in the backward: ~2x less time per
@@ -24,7 +29,7 @@ import torch
 from kornia.filters import box_blur
 from torch import Tensor
 
-from md4all.ops import box_mean, box_mean_adjoint, compiled
+from md4all.ops import box_mean, box_mean_adjoint, check_kernels, compiled
 
 C1 = 0.01**2
 C2 = 0.03**2
@@ -56,8 +61,19 @@ def key_statistics(y: Tensor, c1: float = C1, c2: float = C2) -> KeyStatistics:
     return KeyStatistics(y, mu_y, sq, mean_yy - sq, c1, c2)
 
 
-def _ssim_reference(x: Tensor, y: Tensor, c1: float, c2: float) -> Tensor:
-    """SSIM distance by plain autograd through kornia's box blur (gradients for x and y)."""
+def ssim_reference(x: Tensor, y: Tensor, c1: float = C1, c2: float = C2) -> Tensor:
+    """SSIM distance ``clamp((1 - SSIM(x, y)) / 2, 0, 1)`` ``[B,C,H,W]`` of two ``[B,C,H,W]``
+    images (H, W >= 2), by plain autograd through kornia's reflect-padded 3x3 box blur
+    (gradients for ``x`` and ``y``): the reference the fast :func:`ssim` is tested against.
+
+    Example:
+        >>> x = torch.full((1, 1, 3, 3), 0.5)
+        >>> ssim_reference(x, x).abs().max().item()
+        0.0
+    """
+    if x.dim() != 4 or x.shape != y.shape or min(x.shape[-2:]) < 2:
+        raise ValueError(f"ssim_reference needs two [B,C,H,W] tensors of one shape with "
+                         f"H, W >= 2, got {list(x.shape)} and {list(y.shape)}")
     mu_x, mu_y, mean_xx, mean_yy, mean_xy = box_blur(
         torch.cat([x, y, x * x, y * y, x * y], dim=1), 3, border_type="reflect"
     ).chunk(5, dim=1)
@@ -199,12 +215,12 @@ def ssim(x: Tensor, y: Tensor | KeyStatistics, c1: float = C1, c2: float = C2) -
     if isinstance(y, KeyStatistics):
         return _SSIMToKey.apply(x, y)
     if y.requires_grad:
-        return _ssim_reference(x, y, c1, c2)
+        return ssim_reference(x, y, c1, c2)
     return _SSIMToKey.apply(x, key_statistics(y, c1, c2))
 
 
 def photometric_error(pred: Tensor, target: Tensor | KeyStatistics, alpha: float = 0.85,
-                      compiled: bool = False) -> Tensor:
+                      compiled: bool = False, kernels: str = "fast") -> Tensor:
     """Per-pixel error ``alpha * mean_c(ssim) + (1 - alpha) * mean_c(|pred - target|)``.
 
     Args:
@@ -214,20 +230,27 @@ def photometric_error(pred: Tensor, target: Tensor | KeyStatistics, alpha: float
         alpha: weight of the SSIM term (0.85 in the authors' code).
         compiled: against :class:`KeyStatistics`, compute on ``torch.compile``-d kernels
             (:class:`_PhotometricToKey`; needs a C++ compiler, the first call per shape
-            compiles for a few seconds).
+            compiles for a few seconds). Fast kernels only.
+        kernels: ``"fast"`` (the kernels above) or ``"reference"`` (:func:`ssim_reference`,
+            plain autograd; the key's statistics are not reused).
 
     Returns:
         ``[B,1,H,W]`` error map.
     """
+    check_kernels(kernels)
     image = target.image if isinstance(target, KeyStatistics) else target
-    if compiled and isinstance(target, KeyStatistics):
+    if compiled and kernels == "fast" and isinstance(target, KeyStatistics):
         if pred.dim() != 4 or pred.shape != image.shape:
             raise ValueError(f"photometric_error needs pred of the key's shape "
                              f"{list(image.shape)}, got {list(pred.shape)}")
         return _PhotometricToKey.apply(pred, target, float(alpha))
+    if kernels == "reference":
+        c1, c2 = (target.c1, target.c2) if isinstance(target, KeyStatistics) else (C1, C2)
+        distance = ssim_reference(pred, image, c1, c2)
+    else:
+        distance = ssim(pred, target)
     l1 = (pred - image).abs().mean(dim=1, keepdim=True)
-    ssim_term = ssim(pred, target).mean(dim=1, keepdim=True)
-    return alpha * ssim_term + (1 - alpha) * l1
+    return alpha * distance.mean(dim=1, keepdim=True) + (1 - alpha) * l1
 
 
 def min_reprojection(errors: list[Tensor]) -> tuple[Tensor, Tensor]:

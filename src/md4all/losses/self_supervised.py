@@ -20,6 +20,7 @@ from md4all.losses.photometric import (
 )
 from md4all.losses.smoothness import edge_aware_smoothness
 from md4all.losses.velocity import velocity_loss
+from md4all.ops import check_kernels
 from md4all.ops import compiled as compiled_kernel
 
 _UPSAMPLE_MODES = ("nearest", "nearest-exact", "bilinear", "bicubic", "area")
@@ -52,8 +53,11 @@ class SelfSupervisedLoss(nn.Module):
         upsample_mode: ``F.interpolate`` mode that brings every scale to the input size.
         padding_mode: ``grid_sample`` padding of the warp.
         compiled: run the photometric error's element-wise stages, the warps' sampling grids
-            and the smoothness as ``torch.compile``-d kernels (set by ``trainer.compile=true``).
-            Same values up to float rounding.
+            and the smoothness as ``torch.compile``-d kernels (set by ``run.compile=true``).
+            Same values up to float rounding. Fast kernels only.
+        kernels: ``"fast"`` (the hand-fused SSIM and warp kernels, the default: measured
+            faster, README "Benchmark") or ``"reference"`` (their kornia composition, plain
+            autograd); same values up to float rounding (:data:`md4all.ops.KERNELS`).
     """
 
     def __init__(
@@ -68,6 +72,7 @@ class SelfSupervisedLoss(nn.Module):
         upsample_mode: str = "nearest",
         padding_mode: str = "zeros",
         compiled: bool = False,
+        kernels: str = "fast",
     ) -> None:
         super().__init__()
         weights = {
@@ -88,6 +93,7 @@ class SelfSupervisedLoss(nn.Module):
             )
         if padding_mode not in _PADDING_MODES:
             raise ValueError(f"padding_mode must be one of {_PADDING_MODES}, got {padding_mode!r}")
+        check_kernels(kernels)
         self.photometric_weight = photometric_weight
         self.smoothness_weight = smoothness_weight
         self.velocity_weight = velocity_weight
@@ -98,6 +104,7 @@ class SelfSupervisedLoss(nn.Module):
         self.upsample_mode = upsample_mode
         self.padding_mode = padding_mode
         self.compiled = compiled
+        self.kernels = kernels
 
     def forward(
         self,
@@ -179,10 +186,10 @@ class SelfSupervisedLoss(nn.Module):
         return out
 
     def _identity_errors(self, images: dict[int, Tensor], refs: list[int],
-                         key: KeyStatistics) -> list[Tensor]:
+                         key: KeyStatistics | Tensor) -> list[Tensor]:
         """Errors of the unwarped references, shared by all scales, ``[B,1,H,W]`` each."""
-        return [photometric_error(images[fid], key, self.ssim_weight, self.compiled)
-                for fid in refs]
+        return [photometric_error(images[fid], key, self.ssim_weight, self.compiled,
+                                  self.kernels) for fid in refs]
 
     def _photometric(
         self,
@@ -195,8 +202,9 @@ class SelfSupervisedLoss(nn.Module):
     ) -> tuple[Tensor, Tensor]:
         """Mean over scales of the per-pixel min-reprojection error; plus the automask share."""
         key = images[0]
-        # The key's SSIM statistics serve every comparison below (2 x scales warps + identity).
-        key_stats = key_statistics(key.detach())
+        # The key gets no gradient; on the fast kernels its SSIM statistics serve every
+        # comparison below (2 x scales warps + identity).
+        key_stats = key_statistics(key.detach()) if self.kernels == "fast" else key.detach()
         identity = self._identity_errors(images, refs, key_stats) if self.automask else []
         per_scale = []
         fraction = key.new_zeros(())
@@ -205,9 +213,9 @@ class SelfSupervisedLoss(nn.Module):
             errors = []
             for i, fid in enumerate(refs):
                 warped = warp_image(images[fid], depth, poses[fid], K, inv_K, self.padding_mode,
-                                    self.compiled)
+                                    self.compiled, self.kernels)
                 errors.append(photometric_error(warped, key_stats, self.ssim_weight,
-                                                self.compiled))
+                                                self.compiled, self.kernels))
                 if self.automask:
                     noisy = identity[i]
                     if self.identity_tiebreak:
