@@ -23,7 +23,7 @@ SPLITS = ("train", "val", "test")
 KEY_IMAGE, CONTEXT, DEPTH = "key image", "context frame", "depth GT"
 TRANSLATION = "translation"  # kinds "translation <condition>", "translation <condition> (context)"
 
-# The 13 tables of a nuScenes release (md4all's reader reads 7 of them: nuscenes.TABLES).
+# The 13 tables of a nuScenes release (md4all's reader reads 7 of them: nuscenes_index.TABLES).
 DEVKIT_TABLES = (
     "attribute", "calibrated_sensor", "category", "ego_pose", "instance", "log", "map", "sample",
     "sample_annotation", "sample_data", "scene", "sensor", "visibility",
@@ -137,38 +137,38 @@ def _count(folder: Path, pattern: str) -> str:
 
 def nuscenes_layout(factories: dict[str, Callable], translations: Sequence[str]) -> list[str]:
     """Dataroot, the 13 tables, split files and folders of each nuScenes version read."""
-    from md4all.data import nuscenes
+    from md4all.data import nuscenes_index
 
     versions: dict[str, tuple[Any, list[str]]] = {}
     for split, factory in factories.items():
         kwargs = reader_args(factory)[1]
-        version = nuscenes.normalize_version(kwargs.get("version", "trainval"))
+        version = nuscenes_index.normalize_version(kwargs.get("version", "trainval"))
         versions.setdefault(version, (kwargs["root"], []))[1].append(split)
     rows, lines = [], []
     for version, (root, splits) in versions.items():
-        folders = [f"samples/{nuscenes.CAMERA}", f"sweeps/{nuscenes.CAMERA}",
-                   f"samples/{nuscenes.LIDAR}"]
+        folders = [f"samples/{nuscenes_index.CAMERA}", f"sweeps/{nuscenes_index.CAMERA}",
+                   f"samples/{nuscenes_index.LIDAR}"]
         folders += [f"translated/{c}" for c in translations if "train" in splits]
         name = f"v1.0-{version} ({', '.join(splits)})"
         try:
-            dataroot = nuscenes.resolve_dataroot(root, version)
-        except nuscenes.DatasetLayoutError as err:
+            dataroot = nuscenes_index.resolve_dataroot(root, version)
+        except nuscenes_index.DatasetLayoutError as err:
             lines.append(f"- {name}: **not found**: {str(err).splitlines()[0]}")
             continue
         table_dir = dataroot / f"v1.0-{version}"
         missing = [t for t in DEVKIT_TABLES if not (table_dir / f"{t}.json").is_file()]
         tables = f"{len(DEVKIT_TABLES) - len(missing)}/{len(DEVKIT_TABLES)}"
         if missing:
-            read = [t for t in missing if t in nuscenes.TABLES]
+            read = [t for t in missing if t in nuscenes_index.TABLES]
             tables += (f" (missing {', '.join(missing)}; md4all reads "
                        f"{', '.join(read) if read else 'none of them'})")
-        splits_file = "`splits.json`" if (table_dir / nuscenes.SPLITS_FILE).is_file() \
-            else "official"
+        custom = (table_dir / nuscenes_index.SPLITS_FILE).is_file()
+        splits_file = "`splits.json`" if custom else "official"
         rows.append((name, f"`{dataroot}`", tables, splits_file,
-                     _found(table_dir / nuscenes.DYNAMIC_FILE),
+                     _found(table_dir / nuscenes_index.DYNAMIC_FILE),
                      ", ".join(f"{f} {_found(dataroot / f)}" for f in folders)))
-    header = ("version (splits)", "dataroot", "tables", "splits", nuscenes.DYNAMIC_FILE,
-              "folders")
+    header = ("version (splits)", "dataroot", "tables", "splits",
+              nuscenes_index.DYNAMIC_FILE, "folders")
     return (_table(header, rows) if rows else []) + lines
 
 

@@ -1,4 +1,5 @@
-"""Tests for the nuScenes reader (md4all.data.nuscenes) on the tiny fixture (md4all.data.testing).
+"""Tests for the nuScenes reader (md4all.data.nuscenes) and its index (md4all.data.nuscenes_index)
+on the tiny fixture (md4all.data.testing).
 
 References: the official devkit (nuscenes-devkit 1.2.0) for projection, poses and splits, and
 values derived by hand from the fixture's known geometry.
@@ -14,11 +15,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from md4all.data import keys
-from md4all.data import nuscenes as nus
+from md4all.data import keys, nuscenes_index
 from md4all.data.conditions import FRAME_CONDITIONS
 from md4all.data.io import ImageReadError, PointCloudReadError
-from md4all.data.nuscenes import DatasetLayoutError, NuScenesDepth, lidar_depth_map
+from md4all.data.nuscenes import NuScenesDepth, lidar_depth_map
+from md4all.data.nuscenes_index import DatasetLayoutError
 from md4all.data.testing import SceneSpec, make_tiny_nuscenes
 
 ALL = FRAME_CONDITIONS
@@ -197,8 +198,8 @@ def test_v1_0_test_filename_ranges(tmp_path: Path) -> None:
         "scene-0081": "day-rain",  # last day-rain file (inclusive)
     }
     inside = f"samples/CAM_FRONT/{n008}__CAM_FRONT__1537295000000000.jpg"
-    assert nus.condition_of_test_scene(inside) == "day-rain"
-    assert nus.condition_of_test_scene(inside.replace("n008", "n009")) == "day-clear"
+    assert nuscenes_index.condition_of_test_scene(inside) == "day-rain"
+    assert nuscenes_index.condition_of_test_scene(inside.replace("n008", "n009")) == "day-clear"
     assert ds.stats["static_filter"] == "off"
 
 
@@ -453,29 +454,29 @@ def test_sample_without_lidar(tmp_path: Path) -> None:
 def test_index_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     fx = make_tiny_nuscenes(tmp_path / "root", with_lidar=False)
     calls: list[str] = []
-    real_load = nus.load_table
+    real_load = nuscenes_index.load_table
 
     def counting_load(table_dir: Path, name: str) -> list[dict[str, Any]]:
         calls.append(name)
         return real_load(table_dir, name)
 
-    monkeypatch.setattr(nus, "load_table", counting_load)
+    monkeypatch.setattr(nuscenes_index, "load_table", counting_load)
     first = _ds(fx, split="val", conditions=ALL, load_depth=False)
-    assert set(calls) == set(nus.TABLES)
+    assert set(calls) == set(nuscenes_index.TABLES)
     assert first.index_path.parent == (tmp_path / "root" / ".md4all_cache").absolute()
     assert first.index_path.is_file()
 
     def refuse(table_dir: Path, name: str) -> list[dict[str, Any]]:
         raise AssertionError("tables must not be parsed when the cache is valid")
 
-    monkeypatch.setattr(nus, "load_table", refuse)
+    monkeypatch.setattr(nuscenes_index, "load_table", refuse)
     second = _ds(fx, split="val", conditions=ALL, load_depth=False)
     assert second.samples == first.samples and second.stats == first.stats
     with pytest.raises(AssertionError):  # other arguments: another index
         _ds(fx, split="val", conditions=("day-clear",), load_depth=False)
 
     # A changed table invalidates the index: relabel the static val scene as night.
-    monkeypatch.setattr(nus, "load_table", counting_load)
+    monkeypatch.setattr(nuscenes_index, "load_table", counting_load)
     calls.clear()
     scene_file = tmp_path / "root" / "v1.0-mini" / "scene.json"
     table = json.loads(scene_file.read_text())

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from md4all.data.io import write_image_atomic, write_json_atomic, write_lidar_bin
-from md4all.data.nuscenes import CAMERA, LIDAR, normalize_version
+from md4all.data.nuscenes_index import CAMERA, LIDAR, normalize_version
 from md4all.geometry.rotations import rotation_to_quaternion
 
 KEY_PERIOD_US = 500_000  # key frames (samples) at 2 Hz
