@@ -35,7 +35,7 @@ BENCH_DIR ?= outputs/bench-synthetic/$(STAMP_NOW)
 bench-synthetic: install ## Train baseline, md4all-AD and md4all-DD on the synthetic world (~45 min on 2 cores), compare per condition.
 	$(PY) -m md4all.train ablation=A4 dataset=synthetic hydra.run.dir=$(BENCH_DIR)/baseline
 	$(PY) -m md4all.train ablation=A10 dataset=synthetic hydra.run.dir=$(BENCH_DIR)/ad
-	$(PY) -m md4all.train ablation=A14 dataset=synthetic method.teacher=$(BENCH_DIR)/baseline \
+	$(PY) -m md4all.train ablation=A14 dataset=synthetic teacher=$(BENCH_DIR)/baseline \
 		hydra.run.dir=$(BENCH_DIR)/dd
 	for run in baseline ad dd; do \
 		$(PY) -m md4all.evaluate checkpoint=$(BENCH_DIR)/$$run dataset=synthetic split=val \

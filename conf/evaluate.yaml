@@ -1,20 +1,19 @@
 # Evaluation config: python -m md4all.evaluate checkpoint=PATH dataset=synthetic
+# The model and method come from the checkpoint; evaluation never mixes or augments.
 defaults:
   - _self_
   - paths: default
   - profile: default
-  - model: resnet18        # replaced by the model stored in the checkpoint
-  - weights: none          # ImageNet encoder files (conf/weights/); real datasets: imagenet
-  - mixing: none           # evaluation never mixes; the group only completes the dataset config
-  - method: baseline       # replaced by the method stored in the checkpoint
+  - mixing: none
+  - augmentation: none
+  - data: default
   - trainer: default
   - dataset: synthetic
-  - augmentation: none
+  - optional preset: ${dataset}   # the dataset's loaders (conf/preset/)
   - logger: none
   - callbacks: none
   - hydra: default
   - optional local: default
-
 task_name: evaluate
 seed: 42
 checkpoint: ???

@@ -1,16 +1,23 @@
 # Primary training config: python -m md4all.train method=baseline dataset=synthetic
+# Each group sets only its own keys: dataset (reader, splits, statistics, evaluation caps),
+# data (the DepthDataModule), model (the networks), method (the LightningModule and its loss),
+# trainer (lightning.Trainer's keys only). A paper row is ablation=<row> (conf/ablation/).
 defaults:
   - _self_
   - paths: default
   - profile: default
+  - weights: imagenet      # ImageNet encoder files (conf/weights/); weights=none: from scratch
   - model: resnet18
-  - weights: none          # ImageNet encoder files (conf/weights/); real datasets: imagenet
-  - mixing: none
   - method: baseline
+  - mixing: none
+  - augmentation: none
+  - data: default
   - trainer: default
   - dataset: synthetic
-  - augmentation: none
-  - ablation: null        # one row of the paper's ablation tables, e.g. ablation=A8
+  # The CPU-sized choices of a dataset (conf/preset/<dataset>.yaml; only synthetic has one):
+  # schedule and loaders; the networks' sizes per dataset are in conf/model/size/.
+  - optional preset: ${dataset}
+  - ablation: null         # one row of the paper's ablation tables, e.g. ablation=A8
   - logger: csv
   - callbacks: default
   - hydra: default
@@ -22,3 +29,10 @@ seed: 42
 ckpt_path: null
 # Evaluate the best checkpoint on the test split after training.
 test_after_fit: false
+# The baseline a distillation method (method=dd) distils: its run folder or a .ckpt file.
+teacher: null
+# md4all's own training switches (everything under trainer: is lightning.Trainer's).
+run:
+  skip_nonfinite: false    # NaN/Inf loss: false stops the run naming step and samples; true skips the batch (counted)
+  channels_last: false     # networks and image batches channels_last (faster convolutions on CPUs)
+  compile: false           # torch.compile the trained networks in place (state-dict keys unchanged) and the photometric loss kernels

@@ -9,10 +9,9 @@ defaults:
   - _self_
   - paths: default
   - profile: default
-  - model: resnet18        # unused; completes the dataset configs
-  - weights: none          # ImageNet encoder files (conf/weights/); real datasets: imagenet
-  - mixing: none           # unused; completes the dataset configs
-  - augmentation: none     # unused; completes the dataset configs
+  - mixing: none           # the easy frames are translated, never mixed or augmented
+  - augmentation: none
+  - data: default          # its split readers
   - dataset: synthetic
   - translator: forkgan
   - hydra: default

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
 
 from md4all.checkpoint_io import (
     RESUME_KEYS,
@@ -19,7 +20,6 @@ from md4all.checkpoint_io import (
 )
 from md4all.config import conf_dir
 from md4all.methods.build import load_module
-from md4all.runs import make_trainer
 from md4all.train import train
 
 
@@ -161,7 +161,7 @@ def test_validate_checkpoint_names_what_a_resume_lacks(tmp_path: Path) -> None:
     torch.save([torch.zeros(2)], path)
     with pytest.raises(ValueError, match="holds a list"):
         validate_checkpoint(path, "ckpt_path")
-    with pytest.raises(FileNotFoundError, match="method.teacher=.*nope"):
+    with pytest.raises(FileNotFoundError, match="teacher=.*nope"):
         validate_checkpoint(tmp_path / "nope", "method.teacher")
 
 
@@ -176,7 +176,7 @@ def test_trainers_of_the_entry_points_write_atomically(config: str, trainer: str
                                                        tmp_path: Path) -> None:
     cfg = _compose(config, f"trainer={trainer}", "trainer.accelerator=cpu",
                    f"paths.run_dir={tmp_path}", f"paths.root_dir={tmp_path}")
-    built, _ = make_trainer(cfg.trainer, logger=False, callbacks=[])
+    built = instantiate(cfg.trainer, logger=False, callbacks=[])
     assert isinstance(built.strategy.checkpoint_io, AtomicCheckpointIO)
 
 
@@ -184,10 +184,10 @@ def _tiny_train_cfg(tiny_world: Path, tmp_path: Path, run_dir: Path, *overrides:
     return _compose(
         "train", "dataset=synthetic", "dataset.world.preset=tiny",
         f"paths.data_dir={tiny_world.parents[1]}", f"paths.root_dir={tmp_path}",
-        f"paths.run_dir={run_dir}", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.max_steps=2", "trainer.val_check_interval=2",
+        f"paths.run_dir={run_dir}", "data.num_workers=0",
+        "data.batch_size=2", "trainer.max_steps=2", "trainer.val_check_interval=2",
         "+trainer.limit_val_batches=1", "trainer.enable_progress_bar=false",
-        "+trainer.enable_model_summary=false", "method.sample_images_per_condition=0", *overrides)
+        "+trainer.enable_model_summary=false", "callbacks.samples.images_per_condition=0", *overrides)
 
 
 def test_two_step_training_round_trip(tiny_world: Path, tmp_path: Path) -> None:

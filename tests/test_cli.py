@@ -10,8 +10,8 @@ import torch
 
 from helpers import run_module
 
-FAST = ["dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
+FAST = ["dataset.world.preset=tiny", "data.num_workers=0",
+        "data.batch_size=2", "trainer.enable_progress_bar=false",
         "trainer.log_every_n_steps=1"]
 
 
@@ -92,7 +92,7 @@ def test_last_ckpt_is_the_end_of_training(tiny_world: Path, tmp_path: Path) -> N
     """Training ends between two saves (step 12; periodic saves at 5 and 10, validation at each
     epoch's end): last.ckpt still holds step 12, the state a DD teacher and evaluate read."""
     out = run_module("md4all.train", "dataset=synthetic", *FAST,
-                     f"paths.data_dir={tiny_world.parents[1]}", "dataset.datamodule.batch_size=1",
+                     f"paths.data_dir={tiny_world.parents[1]}", "data.batch_size=1",
                      "trainer.max_steps=12", "trainer.val_check_interval=null",
                      "trainer.check_val_every_n_epoch=1", "++trainer.limit_val_batches=1",
                      "callbacks.last_every_n_steps.every_n_train_steps=5",

@@ -9,8 +9,8 @@ import pytest
 
 from helpers import run_module
 
-FAST = ["dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
+FAST = ["dataset.world.preset=tiny", "data.num_workers=0",
+        "data.batch_size=2", "trainer.enable_progress_bar=false",
         "trainer.log_every_n_steps=1", "trainer.max_steps=2", "trainer.val_check_interval=2"]
 ROWS = ("sup_all", "sup_day", "sup_ad_dTr", "sup_ad_dnTr")
 
@@ -24,7 +24,7 @@ def _check_run(run_dir: Path) -> None:
 @pytest.fixture(scope="module")
 def supervised_run(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("sup") / "train"
-    out = run_module("md4all.train", "method=supervised", "model=adabins_tiny", "dataset=synthetic",
+    out = run_module("md4all.train", "method=supervised", "model=adabins", "dataset=synthetic",
                      *FAST, f"paths.data_dir={tiny_world.parents[1]}", f"hydra.run.dir={run_dir}",
                      cwd=run_dir.parent)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]

@@ -28,13 +28,13 @@ def test_groups_are_not_empty() -> None:
 @pytest.mark.parametrize("dataset", GROUP_FILES["dataset"])
 @pytest.mark.parametrize("method", GROUP_FILES["method"])
 def test_every_combination_composes(dataset: str, method: str) -> None:
-    extra = ["method.teacher=/tmp/teacher.ckpt"] if method == "dd" else []
+    extra = ["teacher=/tmp/teacher.ckpt"] if method == "dd" else []
     cfg = _compose(f"dataset={dataset}", f"method={method}", "paths.root_dir=/tmp/x",
                    "paths.run_dir=/tmp/x/run", *extra)
     OmegaConf.resolve(cfg)  # every interpolation resolves
     assert cfg.method._target_.rsplit(".", 1)[1] in ("SelfSupervised", "DayDistillation",
                                                      "Supervised")
-    assert cfg.dataset.datamodule.height % 32 == 0
+    assert cfg.data.height % 32 == 0
 
 
 def test_synthetic_uses_the_small_preset_and_real_data_does_not() -> None:
@@ -44,7 +44,7 @@ def test_synthetic_uses_the_small_preset_and_real_data_does_not() -> None:
     nus = _compose("dataset=nuscenes")
     assert nus.model.encoder.blocks_per_stage is None and nus.model.disp_bias_init is None
     assert nus.model.pose.translation_scale == 0.01
-    assert nus.dataset.datamodule.batch_size == 16 and nus.trainer.max_epochs == 20
+    assert nus.data.batch_size == 16 and nus.trainer.max_epochs == 20
     assert nus.method.optimizer.lr == 2e-4 and nus.method.scheduler.step_size == 5
 
 
@@ -79,8 +79,8 @@ def test_dataset_presets_override_the_trainer_defaults() -> None:
 
 
 def test_official_profile_switches_every_quirk() -> None:
-    default = _compose("dataset=nuscenes", "method=dd", "method.teacher=x", "mixing=night_rain")
-    official = _compose("dataset=nuscenes", "method=dd", "method.teacher=x", "mixing=night_rain",
+    default = _compose("dataset=nuscenes", "method=dd", "teacher=x", "mixing=night_rain")
+    official = _compose("dataset=nuscenes", "method=dd", "teacher=x", "mixing=night_rain",
                         "profile=official")
     assert default.dataset.reader.intrinsics == "per_sample"
     assert official.dataset.reader.intrinsics == "first"

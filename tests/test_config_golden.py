@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from golden.configs import GOLDEN, all_values
+from golden.configs import GOLDEN, all_values, without_removed
 
 #: The default suite's sample: each method kind on each dataset, the table-only runs, evaluation.
 SAMPLE = ("dataset=nuscenes", "dataset=robotcar", "dataset=synthetic",
@@ -35,7 +35,7 @@ def _diff(old: object, new: object, where: str, out: list[str]) -> None:
 def _compare(golden: dict, values: dict) -> None:
     problems: list[str] = []
     for row in sorted(values):
-        _diff(golden[row], values[row], row, problems)
+        _diff(without_removed(golden[row]), values[row], row, problems)
     assert not problems, f"{len(problems)} differences:\n" + "\n".join(problems[:60])
 
 

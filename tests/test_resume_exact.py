@@ -28,7 +28,7 @@ from test_resume_distributed import FAST, KILLER, _run
 STEPS = 12
 # Bit-exact kernels, batch 1 (the tiny world's 5 training samples: 5 steps per epoch), a
 # last.ckpt after every step, no sample images.
-EXACT = [*(o for o in FAST if "batch_size" not in o), "dataset.datamodule.batch_size=1",
+EXACT = [*(o for o in FAST if "batch_size" not in o), "data.batch_size=1",
          "trainer.deterministic=true", "trainer.benchmark=false", "trainer.log_every_n_steps=1",
          "callbacks.last_every_n_steps.every_n_train_steps=1"]
 NO_VAL = ["+trainer.limit_val_batches=0"]
@@ -59,7 +59,7 @@ KINDS = {
     "post_validation_mid_epoch": Kind("every_3_steps", 3, last_batch=False, validated=True),
     # persistent workers start the val loader's iteration once per process
     "post_validation_workers": Kind("every_epoch", 5, last_batch=True, validated=True,
-                                    hook="epoch_end", extra=("dataset.datamodule.num_workers=1",)),
+                                    hook="epoch_end", extra=("data.num_workers=1",)),
     # the best checkpoint and last.ckpt written in on_validation_end (by default
     # ModelCheckpoint writes them in on_train_epoch_end when validation runs every epoch)
     "validation_end": Kind("every_epoch", 5, last_batch=True, validated=True,

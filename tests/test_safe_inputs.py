@@ -17,20 +17,19 @@ from hydra.utils import instantiate
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 from torch.utils.data import DataLoader
 
+from fixtures.robotcar import make_tiny_robotcar
 from md4all.checkpoint_io import AtomicCheckpointIO, validate_checkpoint
 from md4all.config import conf_dir
 from md4all.data.robotcar import prepare as robotcar_prepare
-from md4all.data.robotcar.testing import make_tiny_robotcar
 from md4all.methods.build import build_module, load_module
 from md4all.models.weights import load_state_dict_source
-from md4all.runs import make_trainer
 from md4all.train import train
 
-TINY = ["dataset=synthetic", "dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "dataset.datamodule.eval_batch_size=2",
+TINY = ["dataset=synthetic", "dataset.world.preset=tiny", "data.num_workers=0",
+        "data.batch_size=2", "data.eval_batch_size=2",
         "trainer.max_steps=2", "trainer.val_check_interval=2", "+trainer.limit_val_batches=1",
         "trainer.enable_progress_bar=false", "+trainer.enable_model_summary=false",
-        "method.sample_images_per_condition=0"]
+        "callbacks.samples.images_per_condition=0"]
 
 
 class RunsCode:
@@ -136,7 +135,7 @@ def test_resume_refuses_pickled_code(evil_ckpt: Path, tiny_world: Path, tmp_path
 
 def test_teacher_refuses_pickled_code(evil_ckpt: Path, tiny_world: Path, tmp_path: Path) -> None:
     cfg = _train_cfg(tiny_world.parents[1], tmp_path / "run", "ablation=A14",
-                     f"method.teacher={evil_ckpt}")
+                     f"teacher={evil_ckpt}")
     with pytest.raises(ValueError, match=str(evil_ckpt)):
         train(cfg)
 
@@ -153,9 +152,9 @@ def test_lightnings_own_resume_load_is_safe_with_our_plugin(
     TorchCheckpointIO().load_checkpoint(tmp_path / "control.ckpt")
     assert ran.exists()  # the environment really flips the default
     cfg = _train_cfg(tiny_world.parents[1], tmp_path / "run", "trainer.max_steps=3")
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     module = build_module(cfg.model, cfg.method)
-    trainer, _ = make_trainer(cfg.trainer, logger=False, callbacks=[])
+    trainer = instantiate(cfg.trainer, logger=False, callbacks=[])
     with pytest.raises(ValueError, match=str(evil_ckpt)):
         trainer.fit(module, datamodule=datamodule, ckpt_path=evil_ckpt)
     with pytest.raises(ValueError, match=str(evil_ckpt)):
@@ -224,7 +223,7 @@ def world_copy(tiny_world: Path, tmp_path: Path) -> Path:
 def _datamodule(data_dir: Path, *overrides: str):
     cfg = _compose("train", *TINY, f"paths.data_dir={data_dir}", f"paths.root_dir={data_dir}",
                    "paths.run_dir=unused", *overrides)
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     datamodule.prepare_data()
     return datamodule
 
@@ -242,7 +241,7 @@ def _drain(loader: DataLoader) -> None:
 
 @pytest.mark.parametrize("num_workers", [0, 1])
 def test_truncated_key_frame_jpeg_is_named(world_copy: Path, num_workers: int) -> None:
-    datamodule = _datamodule(world_copy, f"dataset.datamodule.num_workers={num_workers}")
+    datamodule = _datamodule(world_copy, f"data.num_workers={num_workers}")
     val = datamodule.dataset("val")
     path = _truncate(val.dataroot / val.samples[0]["filenames"]["0"])
     with pytest.raises(Exception, match="truncated JPEG") as error:
@@ -296,10 +295,10 @@ def robotcar(tmp_path: Path) -> Path:
 
 def _robotcar_datamodule(root: Path):
     cfg = _compose("train", "dataset=robotcar", f"dataset.root={root}", "dataset.height=64",
-                   "dataset.width=128", "dataset.datamodule.num_workers=0",
-                   "dataset.datamodule.eval_batch_size=2", f"paths.root_dir={root}",
+                   "dataset.width=128", "data.num_workers=0",
+                   "data.eval_batch_size=2", f"paths.root_dir={root}",
                    "paths.run_dir=unused")
-    return instantiate(cfg.dataset.datamodule)
+    return instantiate(cfg.data)
 
 
 def test_truncated_png_is_named(robotcar: Path) -> None:

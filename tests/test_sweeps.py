@@ -29,15 +29,16 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from helpers import run_module
 from md4all.config import conf_dir
+from md4all.methods.teacher import check_teacher
 
 SWEEP = "+sweep=nuscenes_ablations"
-ROW_KEY = "+sweep/row"
+ROW_KEY = "ablation"
 DD_ROWS = {"A11", "A12", "A13", "A14", "A15"}
 PAPER_ROWS = [f"A{i}" for i in range(16)]
-TINY = ["dataset=synthetic", "dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.max_steps=1", "trainer.val_check_interval=1",
+TINY = ["dataset=synthetic", "dataset.world.preset=tiny", "data.num_workers=0",
+        "data.batch_size=2", "trainer.max_steps=1", "trainer.val_check_interval=1",
         "+trainer.limit_val_batches=1", "trainer.enable_progress_bar=false",
-        "+trainer.enable_model_summary=false", "method.sample_images_per_condition=0"]
+        "+trainer.enable_model_summary=false", "callbacks.samples.images_per_condition=0"]
 
 
 def ablation_rows() -> set[str]:
@@ -87,13 +88,10 @@ def _resolved(cfg: DictConfig) -> dict:
 
 # ------------------------------------------------------------------------------ composition
 def test_the_sweep_has_one_job_per_paper_row_and_every_row_file_exists() -> None:
-    jobs = sweep_jobs("sweep.teacher=/t")
+    jobs = sweep_jobs("teacher=/t")
     rows = [_row_of(job) for job in jobs]
     assert rows == PAPER_ROWS  # never zero jobs, none missing, none twice, in the paper's order
     assert set(rows) <= ablation_rows(), f"no conf/ablation file for {set(rows) - ablation_rows()}"
-    wrappers = {p.stem for p in (conf_dir() / "sweep" / "row").glob("*.yaml")}
-    assert set(rows) <= wrappers, f"no conf/sweep/row file for {set(rows) - wrappers}"
-    assert wrappers <= ablation_rows(), "a sweep/row file names no ablation row"
 
 
 def test_a_command_line_row_list_replaces_the_sweeps() -> None:
@@ -105,30 +103,31 @@ def test_a_command_line_row_list_replaces_the_sweeps() -> None:
 @pytest.mark.parametrize("row", PAPER_ROWS)
 def test_every_sweep_job_composes_to_its_row(row: str) -> None:
     """A job of the sweep is the plain ``ablation=<row> dataset=nuscenes`` run (+ the teacher)."""
-    job = next(j for j in sweep_jobs("sweep.teacher=/runs/A4") if _row_of(j) == row)
+    job = next(j for j in sweep_jobs("teacher=/runs/A4") if _row_of(j) == row)
     fixed = ["paths.root_dir=/root", "paths.run_dir=/run"]
     cfg = _compose([*job, *fixed])
     assert cfg.hydra.runtime.choices.ablation == row
     assert cfg.hydra.runtime.choices.dataset == "nuscenes"
-    plain = _compose([f"ablation={row}", "dataset=nuscenes", *fixed]
-                     + (["method.teacher=/runs/A4"] if row in DD_ROWS else []))
+    plain = _compose([f"ablation={row}", "dataset=nuscenes", "teacher=/runs/A4", *fixed])
     ours, theirs = _resolved(cfg), _resolved(plain)
-    assert ours.pop("sweep") == {"name": "nuscenes_ablations", "teacher": "/runs/A4"}
+    assert ours.pop("sweep") == {"name": "nuscenes_ablations"}
     assert ours == theirs
     assert ("teacher" in ours["method"]) == (row in DD_ROWS)
+    if row in DD_ROWS:
+        assert ours["method"]["teacher"] == "/runs/A4"
 
 
 def test_rows_without_dd_need_no_teacher() -> None:
     for job in sweep_jobs(f"{ROW_KEY}=A0,A4,A10"):
         cfg = _compose([*job, "paths.root_dir=/root", "paths.run_dir=/run"])
-        assert OmegaConf.is_missing(cfg.sweep, "teacher") and "teacher" not in cfg.method
+        assert cfg.teacher is None and "teacher" not in cfg.method
         _resolved(cfg)  # resolves without the teacher
 
 
 def test_a_dd_row_without_teacher_fails_naming_the_key() -> None:
     cfg = _compose([f"{ROW_KEY}=A14", SWEEP, "paths.root_dir=/root", "paths.run_dir=/run"])
-    with pytest.raises(Exception, match="sweep.teacher"):
-        _resolved(cfg)
+    with pytest.raises(ValueError, match="set teacher="):
+        check_teacher(cfg.method)
 
 
 def test_sweep_folders_are_per_job_and_per_sweep(tmp_path: Path) -> None:
@@ -261,7 +260,7 @@ def test_dd_rows_distil_the_first_stages_a4(stage_one: Path, tiny_world: Path,
                                             monkeypatch: pytest.MonkeyPatch) -> None:
     a4 = next(p for p in _job_dirs(stage_one) if p.name.endswith("_A4"))
     before = {p: p.stat().st_mtime_ns for p in a4.rglob("*") if p.is_file()}
-    _multirun_in_process([SWEEP, f"{ROW_KEY}=A14", f"sweep.teacher={a4}", *TINY,
+    _multirun_in_process([SWEEP, f"{ROW_KEY}=A14", f"teacher={a4}", *TINY,
                           f"paths.data_dir={tiny_world.parents[1]}",
                           f"paths.output_dir={stage_one}"], monkeypatch)
     dd = [p for p in _job_dirs(stage_one) if p.name == "0_A14"]

@@ -1,6 +1,6 @@
 # @package _global_
 # A11 — ADa + day distillation on the translated inputs, the self-supervised losses kept for the
-# easy inputs. Needs A4's checkpoint as teacher: method.teacher=<A4 run folder or .ckpt>.
+# easy inputs. Needs A4's checkpoint as teacher: teacher=<A4 run folder or .ckpt>.
 defaults:
   - override /method: dd
   - override /augmentation: noise

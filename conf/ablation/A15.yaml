@@ -1,6 +1,6 @@
 # @package _global_
 # A15 — DDa without time-dependent normalisation at test time (dataset statistics for every
-# frame). Needs A4's checkpoint: method.teacher=<A4 run folder or .ckpt>.
+# frame). Needs A4's checkpoint: teacher=<A4 run folder or .ckpt>.
 defaults:
   - override /method: dd
   - override /augmentation: noise

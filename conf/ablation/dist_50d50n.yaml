@@ -1,6 +1,6 @@
 # @package _global_
 # Distribution study (RobotCar): md4all-DD with x = 0.5 night translations (50d50n).
-# Needs the baseline: method.teacher=<baseline run folder or .ckpt>.
+# Needs the baseline: teacher=<baseline run folder or .ckpt>.
 defaults:
   - override /method: dd
   - override /mixing: night

@@ -4,7 +4,7 @@
 # night-cyclegan-translated selects the night normalisation statistics). Make them with
 #   python -m md4all.translation.train translator=cyclegan translate.domain_a=DAY translate.domain_b=NIGHT
 #   python -m md4all.translate dataset=robotcar translate.checkpoint=<that run> translate.name=night-cyclegan
-# Needs the RobotCar baseline: method.teacher=<robotcar_baseline run folder or .ckpt>.
+# Needs the RobotCar baseline: teacher=<robotcar_baseline run folder or .ckpt>.
 defaults:
   - override /dataset: robotcar
   - override /method: dd

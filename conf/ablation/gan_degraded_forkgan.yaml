@@ -2,7 +2,7 @@
 # GAN table (paper appendix, RobotCar test split), row "[ours] w/ degraded ForkGAN": gan_forkgan
 # with random erasing on 10 % of the translated inputs: one patch of 5-10 % of the image area,
 # aspect ratio 0.3-3.3, filled with 0 (black), applied after the translation, before jitter.
-# Needs the RobotCar baseline: method.teacher=<robotcar_baseline run folder or .ckpt>.
+# Needs the RobotCar baseline: teacher=<robotcar_baseline run folder or .ckpt>.
 defaults:
   - override /dataset: robotcar
   - override /method: dd

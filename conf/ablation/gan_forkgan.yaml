@@ -2,7 +2,7 @@
 # GAN table (paper appendix, RobotCar test split), row "[ours] w/ ForkGAN": md4all-DD dT(n),
 # x = 50 %, time-dependent normalisation (= robotcar_DD), fed the ForkGAN day->night translations
 # in translated/night/ (python -m md4all.translate dataset=robotcar translate.checkpoint=<ForkGAN>).
-# Needs the RobotCar baseline: method.teacher=<robotcar_baseline run folder or .ckpt>.
+# Needs the RobotCar baseline: teacher=<robotcar_baseline run folder or .ckpt>.
 defaults:
   - override /dataset: robotcar
   - override /method: dd

@@ -3,12 +3,12 @@
 # translation (mixing=rain, x = 50 %), the GT always the source frame's LiDAR.
 defaults:
   - override /method: supervised
-  - override /model: adabins_${dataset}
+  - override /model: adabins
   - override /mixing: rain
   - override /augmentation: none
 dataset:
   train_conditions: [day-clear]
-  datamodule:
-    repeat: 1                 # 25 passes over the list (AdaBins' epochs; nuScenes' self-sup: 2)
+data:
+  repeat: 1                 # 25 passes over the list (AdaBins' epochs; nuScenes' self-sup: 2)
 trainer:
   max_epochs: 25

@@ -4,12 +4,12 @@
 # (night-clear and night-rain: night LiDAR is reliable); real day-rain frames are not trained on.
 defaults:
   - override /method: supervised
-  - override /model: adabins_${dataset}
+  - override /model: adabins
   - override /mixing: rain
   - override /augmentation: none
 dataset:
   train_conditions: [day-clear, night-clear, night-rain]
-  datamodule:
-    repeat: 1                 # 25 passes over the list (AdaBins' epochs; nuScenes' self-sup: 2)
+data:
+  repeat: 1                 # 25 passes over the list (AdaBins' epochs; nuScenes' self-sup: 2)
 trainer:
   max_epochs: 25

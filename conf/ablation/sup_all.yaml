@@ -3,12 +3,12 @@
 # (rain artifacts included). 25 epochs; batch 16 on nuScenes (the dataset config's).
 defaults:
   - override /method: supervised
-  - override /model: adabins_${dataset}
+  - override /model: adabins
   - override /mixing: none
   - override /augmentation: none
 dataset:
   train_conditions: [day-clear, day-rain, night-clear, night-rain]
-  datamodule:
-    repeat: 1                 # 25 passes over the list (AdaBins' epochs; nuScenes' self-sup: 2)
+data:
+  repeat: 1                 # 25 passes over the list (AdaBins' epochs; nuScenes' self-sup: 2)
 trainer:
   max_epochs: 25

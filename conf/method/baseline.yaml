@@ -1,4 +1,8 @@
 # md4all's baseline: Monodepth2 losses + weak velocity supervision (metric scale), spec §8–§9.
+# md4all-AD is this module with translated inputs (mixing=..., ablation=A10 / robotcar_AD).
+defaults:
+  - _self_
+  - optional schedule@_here_: self_supervised_${dataset}
 _target_: md4all.methods.self_supervised.SelfSupervised
 loss:
   _target_: md4all.losses.self_supervised.SelfSupervisedLoss
@@ -32,4 +36,3 @@ eval_max_depth: ${dataset.eval.max_depth}
 # Test-time normalisation instead of the depth net's own (null: its own; A15: {mode: dataset}).
 eval_normalization: null
 monitor: val/day-clear/abs_rel
-sample_images_per_condition: 2

@@ -3,6 +3,10 @@
 # (conf/weights/; real data: the public AdvProp file tf_efficientnet_b5_ap-9e82fae8.pth by default).
 # The input must give n_query_channels + 1 .. max_tokens patch tokens on the H/2 x W/2 decoder map
 # (nuScenes 576x320 -> 180 tokens).
+# A dataset's network size, if it has one, is conf/model/size/adabins_<dataset>.yaml.
+defaults:
+  - _self_
+  - optional size@_here_: adabins_${dataset}
 encoder:
   width_multiplier: 1.6
   depth_multiplier: 2.2

@@ -1,5 +1,9 @@
 # Monodepth2 networks with a ResNet-18 encoder (spec §6), Monodepth2's initialisation.
 # ImageNet weights: weights.resnet18 (conf/weights/; real data: torchvision's file by default).
+# A dataset's network size, if it has one, is conf/model/size/resnet18_<dataset>.yaml.
+defaults:
+  - _self_
+  - optional size@_here_: resnet18_${dataset}
 encoder:
   num_layers: 18
   stage_widths: [64, 64, 128, 256, 512]
@@ -7,12 +11,12 @@ encoder:
   weights: ${weights.resnet18}
 min_depth: 0.1
 max_depth: 80.0
-disp_bias_init: null            # synthetic preset: -4.6 (about 9 m everywhere at start)
+disp_bias_init: null            # synthetic: -4.6 (about 9 m everywhere at start)
 pose:
   rotation_mode: euler
   rotation_scale: 0.01
-  translation_scale: 0.01       # synthetic preset: 1.0
-  translation_bias: [0.0, 0.0, 0.0]   # synthetic preset: [0, 0, -0.8] m/frame (forward motion prior)
+  translation_scale: 0.01       # synthetic: 1.0
+  translation_bias: [0.0, 0.0, 0.0]   # synthetic: [0, 0, -0.8] m/frame (forward motion prior)
 # Input normalisation (spec §5.6): "dataset" (0.45/0.225) or md4all's time-dependent "daytime"
 # with the dataset's day/night statistics (python -m md4all.data stats computes them).
 normalizer:

@@ -1,4 +1,5 @@
-# Every key reaches lightning.Trainer (python -m md4all.train trainer.max_steps=2).
+# Exactly lightning.Trainer's keys (python -m md4all.train trainer.max_steps=2); md4all's own
+# switches are run.* (conf/train.yaml).
 _target_: lightning.Trainer
 accelerator: auto
 devices: 1
@@ -18,10 +19,6 @@ default_root_dir: ${paths.run_dir}
 # Our samplers shard over ranks themselves (md4all.data.sampling): training order and
 # augmentations per (seed, epoch, index), val/test without padded duplicates.
 use_distributed_sampler: false
-# md4all's own keys (taken out before lightning.Trainer is built, md4all.train.make_trainer):
-skip_nonfinite: false      # NaN/Inf loss: false stops the run naming step and samples; true skips the batch (counted)
-channels_last: false       # networks and image batches channels_last (faster convolutions on CPUs)
-compile: false             # torch.compile the trained networks in place (state-dict keys unchanged) and the photometric loss kernels
 # Checkpoints are written atomically (temporary file + rename: a kill during a save never leaves
 # a corrupt last.ckpt) and loaded with torch.load(weights_only=True) (md4all.checkpoint_io).
 plugins:

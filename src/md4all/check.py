@@ -265,7 +265,7 @@ def run_check(overrides: Sequence[str], sample: int | None = None, workers: int 
     from md4all.data.robotcar.dataset import RobotCarDepth
 
     cfg = compose_train_config(overrides)
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     dataset = str(OmegaConf.select(cfg, "dataset.name") or "?")
     mixer = datamodule.mixer if datamodule.mixer is not None and datamodule.mixer.enabled else None
     translations = list(mixer.conditions) if mixer else []

@@ -18,8 +18,8 @@ The output is an md4all checkpoint: our key names (``depth_net.*``, ``pose_net.*
 
     python -m md4all.evaluate checkpoint=DST profile=official dataset=nuscenes
 
-evaluates it, and ``md4all.predict`` / ``md4all.export`` accept it. The DD teacher and the DD
-pose net (which gets no gradient in their code) are dropped and listed.
+evaluates it, and ``md4all.predict`` / ``md4all.deploy.export`` accept it. The DD teacher and the
+DD pose net (which gets no gradient in their code) are dropped and listed.
 """
 
 from __future__ import annotations
@@ -301,7 +301,7 @@ def build_configs(cfg: Mapping[str, Any], method: str) -> tuple[dict[str, Any], 
     overrides = [f"dataset={dataset}", f"method={method}", "model=resnet18", "profile=official",
                  "paths.root_dir=.", "paths.run_dir=."]
     if method == "dd":
-        overrides.append("method.teacher=null")
+        overrides.append("teacher=null")
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         composed = compose("train", overrides=overrides)
     model = OmegaConf.to_container(composed.model, resolve=True)

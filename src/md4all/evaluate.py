@@ -32,7 +32,7 @@ from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
 from md4all.eval.results import CHECKPOINT_RECORD, headline_keys, protocol_table, write_metrics
 from md4all.methods.build import CHECKPOINT_CHOICES, load_module, resolve_checkpoint
-from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
+from md4all.runs import claim_run_dir, is_launched_rank
 
 log = logging.getLogger(__name__)
 
@@ -107,11 +107,11 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     if not is_launched_rank():  # with trainer=ddp, rank 0 claims the folder and writes results
         run_dir = claim_run_dir(run_dir, cfg)
         write_checkpoint_record(run_dir, checkpoint, cfg.eval.checkpoint)
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     datamodule.prepare_data()
     loader = datamodule.val_dataloader() if cfg.split == "val" else datamodule.test_dataloader()
     evaluator = ProtocolEvaluator(module, caps=caps, min_depth=min_depth, flip=cfg.eval.flip)
-    trainer, _ = make_trainer(cfg.trainer, logger=False, callbacks=[])
+    trainer = instantiate(cfg.trainer, logger=False, callbacks=[])
     trainer.test(evaluator, dataloaders=loader, verbose=False)
     results = {**headline_keys(evaluator.results, dataset_cap), **evaluator.results}
     if not trainer.is_global_zero:  # metrics are reduced over ranks: rank 0 reports them

@@ -37,7 +37,7 @@ def run(cfg: DictConfig) -> dict[str, float]:
     run_dir = claim_run_dir(Path(cfg.paths.run_dir), cfg)  # once the checkpoint loaded safely
     device = resolve_device("auto")
     module = module.to(device).eval()
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     datamodule.prepare_data()
     dataset = datamodule.dataset(cfg.split)
     results = evaluate_artifacts(module_predictor(module), dataset, cfg.dataset.eval.min_depth,

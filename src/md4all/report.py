@@ -69,7 +69,7 @@ def paper_table(name: str, root: Path | None = None, out: Path | None = None,
         FileExistsError: an output exists and ``overwrite`` is False.
     """
     from md4all.eval.paper import latex_report, markdown_report, table_values
-    from md4all.experiments import load_table, output_root
+    from md4all.eval.tables import load_table, output_root
 
     table = load_table(name)
     root = Path(root) if root is not None else output_root()
@@ -110,7 +110,7 @@ def figures(models: Sequence[str], out: Path, dataset: str | None = None,
 
     from md4all.config import conf_dir
     from md4all.eval.qualitative import save_comparison_figure
-    from md4all.experiments import load_table, output_root, project_root, train_dir
+    from md4all.eval.tables import load_table, output_root, project_root, train_dir
     from md4all.methods.build import load_module
 
     entries = [entry.partition("=") for entry in models]
@@ -128,7 +128,7 @@ def figures(models: Sequence[str], out: Path, dataset: str | None = None,
         cfg = compose("evaluate", overrides=[f"dataset={dataset}", "checkpoint=unused",
                                              f"paths.root_dir={project_root()}",
                                              "paths.run_dir=unused", *overrides])
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     datamodule.prepare_data()
     data = datamodule.dataset(split)
     max_depth = float(cfg.dataset.eval.max_depth)

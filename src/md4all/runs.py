@@ -1,13 +1,11 @@
-"""Run directories (one per run, never reused, holding the resolved config) and the Trainer."""
+"""Run directories (one per run, never reused, holding the resolved config) and run inputs."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
-import lightning as L
 import torch
-from hydra.utils import instantiate
+from hydra.utils import get_class
 from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
@@ -32,16 +30,15 @@ def claim_run_dir(run_dir: Path, cfg: DictConfig) -> Path:
     return run_dir
 
 
-#: ``trainer.*`` keys that are md4all's, not ``lightning.Trainer``'s (see conf/trainer/default.yaml).
-OWN_TRAINER_KEYS = ("skip_nonfinite", "compile", "channels_last")
-
-
-def make_trainer(trainer_cfg: DictConfig, **kwargs: Any) -> tuple[L.Trainer, dict[str, Any]]:
-    """Build ``lightning.Trainer`` from ``cfg.trainer``; returns it and md4all's own keys."""
-    plain = OmegaConf.to_container(trainer_cfg, resolve=True)
-    assert isinstance(plain, dict)
-    own = {key: plain.pop(key) for key in OWN_TRAINER_KEYS if key in plain}
-    return instantiate(plain, **kwargs), own
+def train_data_config(cfg: DictConfig) -> DictConfig:
+    """``cfg.data``, resolved, with ``train.load_depth`` set for a method that trains on the
+    LiDAR GT (its class's ``trains_on_depth_gt``, e.g. :class:`md4all.methods.supervised.Supervised`).
+    """
+    data = OmegaConf.create(OmegaConf.to_container(cfg.data, resolve=True))
+    method = get_class(cfg.method._target_)
+    if data.get("train") is not None:
+        data.train.load_depth = bool(method.trains_on_depth_gt)
+    return data
 
 
 def is_launched_rank() -> bool:

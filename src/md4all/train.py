@@ -1,6 +1,7 @@
 """Training entry point: ``python -m md4all.train method=baseline dataset=synthetic``.
 
-Composes ``conf/train.yaml``; every ``trainer.*`` key reaches ``lightning.Trainer``. The run
+Composes ``conf/train.yaml``; ``trainer.*`` is exactly ``lightning.Trainer``'s keys (md4all's
+own switches: ``run.*``). The run
 folder (``paths.run_dir``) receives ``config.yaml``, ``checkpoints/`` (``last.ckpt`` and the best
 by ``method.monitor``), ``logs/metrics.csv`` and ``samples/`` pictures per condition.
 """
@@ -17,10 +18,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from md4all.checkpoint_io import RESUME_KEYS, validate_checkpoint
 from md4all.cli import hydra_entry_point
-from md4all.methods.build import build_module, resolve_checkpoint
+from md4all.methods.build import build_module
+from md4all.methods.teacher import check_teacher
 from md4all.models.pretrained import check_encoder_weights
 from md4all.models.weights import is_url
-from md4all.runs import claim_run_dir, is_launched_rank, make_trainer
+from md4all.runs import claim_run_dir, is_launched_rank, train_data_config
 
 log = logging.getLogger(__name__)
 
@@ -43,18 +45,7 @@ def check_inputs(cfg: DictConfig) -> None:
         WeightsError: an ImageNet file that cannot be downloaded (offline) or does not fit its
             encoder family (:func:`md4all.models.pretrained.check_encoder_weights`).
     """
-    method = cfg.method
-    if "teacher" in method.keys():  # `in method` is False for a missing (???) value
-        if OmegaConf.is_missing(method, "teacher") or method.teacher is None:
-            raise ValueError(
-                "this method distils a baseline: set method.teacher=<baseline run folder or "
-                ".ckpt> (in the ablation sweep: the A4 row's run folder)"
-            )
-        try:
-            teacher = resolve_checkpoint(method.teacher, method.get("teacher_checkpoint", "last"))
-        except (FileNotFoundError, ValueError) as error:
-            raise type(error)(f"method.teacher={method.teacher}: {error}") from error
-        validate_checkpoint(teacher, "method.teacher", require=("state_dict",))
+    check_teacher(cfg.method)
     if cfg.get("ckpt_path"):
         validate_checkpoint(cfg.ckpt_path, "ckpt_path", require=RESUME_KEYS)
     families = OmegaConf.to_container(cfg.weights, resolve=True) if "weights" in cfg else {}
@@ -64,12 +55,22 @@ def check_inputs(cfg: DictConfig) -> None:
         validate_checkpoint(used, "model.encoder.weights")
 
 
+def warn_without_translations(cfg: DictConfig) -> None:
+    """Say so when md4all-DD would distil on the easy inputs only (``method=dd``, no mixing)."""
+    if cfg.method._target_.endswith(".DayDistillation") and not cfg.mixing.conditions:
+        log.warning("method=dd with mixing=none distils on the easy inputs only; md4all-DD as "
+                    "the paper trains it is a paper row (ablation=A14 on nuScenes, "
+                    "ablation=robotcar_DD on RobotCar) or add mixing=dataset "
+                    "model.normalizer.mode=daytime")
+
+
 def train(cfg: DictConfig) -> L.Trainer:
     """Fit the configured method on the configured dataset; returns the finished trainer."""
     check_inputs(cfg)
     L.seed_everything(cfg.seed, workers=True)
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(train_data_config(cfg))
     module = build_module(cfg.model, cfg.method)
+    warn_without_translations(cfg)
     # Index the data now (Lightning's own prepare_data/setup calls reuse it): a missing or
     # wrongly laid out dataset fails here, before the run folder is claimed.
     datamodule.prepare_data()
@@ -79,11 +80,11 @@ def train(cfg: DictConfig) -> L.Trainer:
         run_dir = claim_run_dir(run_dir, cfg)
     log.info("run dir: %s", run_dir)
     loggers = instantiate_group(cfg.get("logger"))
-    trainer, own = make_trainer(cfg.trainer, logger=loggers or False,
-                                callbacks=instantiate_group(cfg.get("callbacks")))
-    module.skip_nonfinite = bool(own.get("skip_nonfinite", False))
-    module.channels_last = bool(own.get("channels_last", False))
-    if own.get("compile"):
+    trainer = instantiate(cfg.trainer, logger=loggers or False,
+                          callbacks=instantiate_group(cfg.get("callbacks")))
+    module.skip_nonfinite = bool(cfg.run.skip_nonfinite)
+    module.channels_last = bool(cfg.run.channels_last)
+    if cfg.run.compile:
         module.compile_for_training()
     trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     if cfg.get("test_after_fit"):

@@ -105,14 +105,14 @@ def _translate(cfg: DictConfig, options: DictConfig) -> dict[str, Any]:
     if not name:
         raise ValueError("this generator does not record which condition it produces: name the "
                          "output folder with translate.name=night (or rain, ...)")
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     factory = datamodule.factories.get(options.split)
     if factory is None:
         raise ValueError(f"dataset={cfg.dataset.name} defines no '{options.split}' split "
                          "(translate.split)")
     datamodule.prepare_data()  # e.g. generate the synthetic world on first use
     info = {"name": cfg.dataset.name, "split": options.split,
-            "config": OmegaConf.to_container(cfg.dataset.datamodule[options.split], resolve=True)}
+            "config": OmegaConf.to_container(cfg.data[options.split], resolve=True)}
     manifest = translate_split(
         factory, translator, name, int(cfg.dataset.height), int(cfg.dataset.width),
         frames=options.frames, source_condition=options.source_condition,

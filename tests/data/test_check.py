@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 import torch
 
+from fixtures.nuscenes import SceneSpec, make_tiny_nuscenes
+from fixtures.robotcar import make_tiny_robotcar
 from md4all.data.__main__ import main
 from md4all.data.io import write_image_atomic
 from md4all.data.robotcar.formats import DAY_SCENE, NIGHT_SCENE
 from md4all.data.robotcar.prepare import depth_dir, filter_path, prepare, rgb_relpath
-from md4all.data.robotcar.testing import make_tiny_robotcar
-from md4all.data.testing import SceneSpec, make_tiny_nuscenes
 
 H, W = 64, 128  # network size (multiples of 32); translations are stored at it
 SAMPLES = 4  # key frames per fixture scene
@@ -101,7 +101,7 @@ def test_nuscenes_complete_counts_and_checkpoints(nus: tuple[Path, dict[str, Any
     teacher, weights = tmp_path / "teacher.ckpt", tmp_path / "resnet.pth"
     torch.save({"state_dict": {"w": torch.zeros(2), "b": torch.zeros(1)}}, teacher)
     torch.save({"conv.weight": torch.zeros(3)}, weights)
-    code, report = _check(capsys, *_nus_args(root, "method=dd", f"method.teacher={teacher}",
+    code, report = _check(capsys, *_nus_args(root, "method=dd", f"teacher={teacher}",
                                              f"model.encoder.weights={weights}"))
     assert code == 0, report
     assert report.rstrip().endswith("ready: the run can start")
@@ -141,7 +141,7 @@ def test_pickled_teacher_and_missing_teacher_are_problems(
     torch.save({"state_dict": {}, "hook": Evil()}, teacher)
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))  # an empty hub cache
     url = "https://example.invalid/models/resnet18-f37072fd.pth"
-    code, report = _check(capsys, *_nus_args(root, "method=dd", f"method.teacher={teacher}",
+    code, report = _check(capsys, *_nus_args(root, "method=dd", f"teacher={teacher}",
                                              f"model.encoder.weights={url}"), "--sample", "1")
     assert code == 1
     assert "**not loadable**" in _row(report, "teacher")[2] and "weights_only" in report

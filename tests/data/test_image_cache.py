@@ -20,9 +20,9 @@ def _val_dataset(tiny_world: Path, *overrides: str):
             "dataset=synthetic", "dataset.world.preset=tiny", "paths.run_dir=.",
             f"paths.root_dir={tiny_world.parents[2]}", f"paths.data_dir={tiny_world.parents[1]}",
             # smaller than the world's 128x64 images, so the cache really resizes
-            "dataset.datamodule.height=32", "dataset.datamodule.width=64", *overrides,
+            "data.height=32", "data.width=64", *overrides,
         ])
-    return instantiate(cfg.dataset.datamodule).dataset("val")
+    return instantiate(cfg.data).dataset("val")
 
 
 def test_cached_items_equal_uncached(tiny_world: Path, tmp_path: Path,
@@ -62,9 +62,9 @@ def test_a_changed_source_is_read_again(tmp_path: Path) -> None:
 def test_robotcar_cached_items_equal_uncached(tmp_path: Path, intrinsics_height: str,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """The cache crops the bonnet before resizing, and K is scaled by the cropped size."""
+    from fixtures.robotcar import make_tiny_robotcar
     from md4all.data.robotcar import prepare
     from md4all.data.robotcar.dataset import RobotCarDepth
-    from md4all.data.robotcar.testing import make_tiny_robotcar
     from md4all.data.transforms import SampleTransform
 
     prepare.scene_context.cache_clear()

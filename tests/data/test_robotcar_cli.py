@@ -7,12 +7,12 @@ from pathlib import Path
 
 import pytest
 
+from fixtures.robotcar import make_tiny_robotcar
 from helpers import run_module
-from md4all.data.robotcar.testing import make_tiny_robotcar
 
-FAST = ["model=small", "dataset.height=64", "dataset.width=128",
-        "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=2",
-        "dataset.datamodule.eval_batch_size=2", "trainer.enable_progress_bar=false",
+FAST = ["model/size@model=resnet18_synthetic", "dataset.height=64", "dataset.width=128",
+        "data.num_workers=0", "data.batch_size=2",
+        "data.eval_batch_size=2", "trainer.enable_progress_bar=false",
         "trainer.log_every_n_steps=1"]
 
 
@@ -40,7 +40,7 @@ def test_train_dd_and_evaluate_day_and_night(prepared: Path) -> None:
                       f"hydra.run.dir={runs / 'base'}", cwd=prepared.parent)
     assert base.returncode == 0, base.stdout[-2000:] + base.stderr[-3000:]
     dd = run_module("md4all.train", "method=dd", "dataset=robotcar", "mixing=night", *data,
-                    f"method.teacher={runs / 'base'}", f"hydra.run.dir={runs / 'dd'}",
+                    f"teacher={runs / 'base'}", f"hydra.run.dir={runs / 'dd'}",
                     cwd=prepared.parent)
     assert dd.returncode == 0, dd.stdout[-2000:] + dd.stderr[-3000:]
     ev = run_module("md4all.evaluate", f"checkpoint={runs / 'dd'}", "dataset=robotcar",

@@ -44,28 +44,78 @@ def set_teacher(cfg: Any) -> None:
         cfg.method.teacher = TEACHER
 
 
+#: The key map of the redesign (issue 15): where a recorded key lives now.
+#:   dataset.datamodule.*          -> data.* (conf/data/default.yaml), each split's reader
+#:                                    arguments from dataset.splits.<split> (split_args)
+#:   dataset.train_depth_gt        -> the method class's trains_on_depth_gt (runs.train_data_config)
+#:   trainer.{skip_nonfinite, channels_last, compile} -> run.*
+#:   method.teacher (sweep.teacher) -> the top-level teacher (method.teacher: ${teacher})
+#:   method.sample_images_per_condition -> callbacks.samples.images_per_condition (a callback)
+MOVED = {("module", "sample_images_per_condition"): ("samples", "images_per_condition")}
+#: Removed keys (they reached a module that never used them, so that presets composed):
+REMOVED = {
+    # Supervised on the synthetic world: the self-supervised methods' StepLR / pose ordering.
+    ("module", "scheduler", "step_size"): "Supervised",
+    ("module", "pose_temporal_ordering"): "Supervised",
+}
+
+
+def _flatten_splits(data: dict[str, Any]) -> dict[str, Any]:
+    """Merge each split's ``split_args`` into its node (the arguments the reader receives)."""
+    for split in ("train", "val", "test"):
+        node = data.get(split)
+        if isinstance(node, dict) and "split_args" in node:
+            node.update(node.pop("split_args") or {})
+    return data
+
+
 def reaching_values(cfg: Any) -> dict[str, Any]:
     """The values that reach the LightningModule, the DepthDataModule and the Trainer.
 
     Keys: ``module`` (the method's arguments), ``depth_net`` / ``pose_net`` (the networks),
     ``datamodule`` (the DepthDataModule's arguments), ``trainer`` (lightning.Trainer's arguments
-    plus md4all's own trainer switches).
+    plus md4all's own training switches).
     """
+    from md4all.runs import train_data_config
+
     plain = OmegaConf.to_container(cfg, resolve=True)
+    data = OmegaConf.to_container(train_data_config(cfg))
     values = {
         "module": plain["method"],
         "depth_net": plain["model"]["depth_net"],
-        "datamodule": plain["dataset"]["datamodule"],
-        "trainer": plain["trainer"],
+        "datamodule": _flatten_splits(data),
+        "trainer": {**plain["trainer"], **plain["run"]},
+        "samples": {"images_per_condition": plain["callbacks"]["samples"]["images_per_condition"]},
     }
     if "pose_net" in plain["model"]:
         values["pose_net"] = plain["model"]["pose_net"]
     return values
 
 
+def without_removed(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` (recorded before the redesign) with the :data:`MOVED` keys where they are now
+    and without the :data:`REMOVED` keys of its module."""
+    import copy
+
+    values = copy.deepcopy(values)
+    for (group, key), (new_group, new_key) in MOVED.items():
+        if key in values.get(group, {}):
+            values.setdefault(new_group, {})[new_key] = values[group].pop(key)
+    target = values.get("module", {}).get("_target_", "")
+    for path, cls in REMOVED.items():
+        if not target.endswith("." + cls):
+            continue
+        node = values
+        for key in path[:-1]:
+            node = node.get(key, {})
+        node.pop(path[-1], None)
+    return values
+
+
 def rows() -> dict[str, tuple[str, list[str]]]:
     """Row id -> (config name, Hydra overrides)."""
-    from md4all.experiments import load_tables, plan
+    from md4all.eval.tables import load_tables
+    from md4all.experiments import plan
 
     found: dict[str, tuple[str, list[str]]] = {}
     for dataset in DATASETS:
@@ -77,7 +127,7 @@ def rows() -> dict[str, tuple[str, list[str]]]:
         for step in plan(table, Path("/EXP")):
             if step.kind != "train":
                 continue
-            overrides = [o for o in step.overrides if not o.startswith("method.teacher=")]
+            overrides = [o for o in step.overrides if not o.startswith("teacher=")]
             found.setdefault(" ".join(overrides), ("train", overrides))
     return found
 
@@ -91,7 +141,7 @@ def evaluate_rows() -> dict[str, tuple[str, list[str]]]:
 def evaluate_values(cfg: Any) -> dict[str, Any]:
     """What ``md4all.evaluate`` builds its data and protocol from."""
     plain = OmegaConf.to_container(cfg, resolve=True)
-    return {"datamodule": plain["dataset"]["datamodule"], "eval": plain["eval"]}
+    return {"datamodule": _flatten_splits(plain["data"]), "eval": plain["eval"]}
 
 
 def all_values(only: tuple[str, ...] | None = None) -> dict[str, Any]:

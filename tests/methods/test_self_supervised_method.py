@@ -18,13 +18,13 @@ def _module_and_batch(tiny_world: Path, method: str = "baseline"):
             "dataset=synthetic", f"method={method}", "dataset.world.preset=tiny",
             f"paths.data_dir={tiny_world.parents[1]}", "paths.root_dir=.", "paths.run_dir=.",
             f"paths.cache_dir={tiny_world.parent / 'cache'}", "method.flip_probability=0.0",
-            "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=4",
-            "dataset.datamodule.color_jitter=null",
+            "data.num_workers=0", "data.batch_size=4",
+            "data.color_jitter=null",
         ])
     torch.manual_seed(0)
     from hydra.utils import instantiate
 
-    datamodule: DepthDataModule = instantiate(cfg.dataset.datamodule)
+    datamodule: DepthDataModule = instantiate(cfg.data)
     batch = next(iter(datamodule.train_dataloader()))
     return build_module(cfg.model, cfg.method), batch
 
@@ -69,12 +69,12 @@ def test_ad_loss_sees_translations_only_through_the_depth_input(tiny_world: Path
             "dataset=synthetic", "dataset.world.preset=tiny", "mixing=night", "mixing.x=1.0",
             f"paths.data_dir={tiny_world.parents[1]}", "paths.root_dir=.", "paths.run_dir=.",
             f"paths.cache_dir={tiny_world.parent / 'cache'}", "method.flip_probability=0.0",
-            "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=4",
+            "data.num_workers=0", "data.batch_size=4",
         ])
     from hydra.utils import instantiate
 
     torch.manual_seed(0)
-    batch = next(iter(instantiate(cfg.dataset.datamodule).train_dataloader()))
+    batch = next(iter(instantiate(cfg.data).train_dataloader()))
     assert batch["is_translated"].all()
     assert list(batch["input_condition"]) == ["night-translated"] * 4
     module = build_module(cfg.model, cfg.method).eval()

@@ -21,7 +21,7 @@ from md4all.losses.supervised import SupervisedLoss
 from md4all.methods.build import build_module
 from md4all.methods.supervised import (
     Supervised,
-    flip_average_depth,
+    adabins_depth,
     group_max_lr,
     one_cycle,
     parameter_groups,
@@ -32,6 +32,7 @@ from md4all.models.depth_net import DepthNet
 from md4all.models.efficientnet import EfficientNet
 from md4all.models.normalization import InputNormalizer
 from md4all.models.resnet import ResNetEncoder
+from md4all.runs import train_data_config
 
 
 def tiny_net() -> AdaBins:
@@ -46,7 +47,7 @@ def _optimizer(groups):
 
 
 def _module(**kwargs) -> Supervised:
-    return Supervised(tiny_net(), SupervisedLoss(), _optimizer, **kwargs)
+    return Supervised(tiny_net(), SupervisedLoss(), optimizer=_optimizer, **kwargs)
 
 
 def _lrs(optimizer: torch.optim.Optimizer) -> list[float]:
@@ -83,24 +84,33 @@ class TestSchedule:
 
     def test_official_profile_key(self, tmp_path):
         with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-            default = compose("train", overrides=["method=supervised", "model=adabins_tiny"])
-            official = compose("train", overrides=["method=supervised", "model=adabins_tiny",
+            default = compose("train", overrides=["method=supervised", "model=adabins",
+                                                  "paths.root_dir=/x"])
+            official = compose("train", overrides=["method=supervised", "model=adabins",
                                                    "profile=official"])
         assert default.method.scalar_max_lr is False and official.method.scalar_max_lr is True
         assert default.method.optimizer.weight_decay == 0.1 and default.method.lr == 3.57e-4
         assert default.method.gradient_clip_norm == 0.1
-        assert default.dataset.train_depth_gt is True
-        assert default.dataset.datamodule.train.load_depth is True
+        assert default.data.train.load_depth is False  # the method, not the config, asks for GT
+        assert train_data_config(default).train.load_depth is True
+        baseline = compose_default()
+        assert train_data_config(baseline).train.load_depth is False
+
+
+def compose_default():
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        return compose("train", overrides=["paths.root_dir=/x"])
 
 
 class TestModule:
     def test_rejects_a_self_supervised_model(self):
         net = DepthNet(ResNetEncoder(18, stage_widths=[8, 8, 8, 8, 8], blocks_per_stage=[1] * 4),
                        DepthDecoder([8, 8, 8, 8, 8]), InputNormalizer())
-        with pytest.raises(ValueError, match="model=adabins_tiny"):
-            Supervised(net, SupervisedLoss(), _optimizer)
+        with pytest.raises(ValueError, match="model=adabins"):
+            Supervised(net, SupervisedLoss(), optimizer=_optimizer)
         with pytest.raises(ValueError, match="pose_net"):
-            Supervised(tiny_net(), SupervisedLoss(), _optimizer, pose_net=torch.nn.Linear(1, 1))
+            Supervised(tiny_net(), SupervisedLoss(), optimizer=_optimizer,
+                       pose_net=torch.nn.Linear(1, 1))
 
     def test_flip_batch_mirrors_input_and_gt_together(self):
         image = torch.rand(3, 3, 64, 128)
@@ -117,41 +127,46 @@ class TestModule:
 
     def test_missing_gt_names_the_switch(self):
         batch = {keys.IMAGE_INPUT: torch.rand(1, 3, 64, 128), keys.INPUT_CONDITION: ["day-clear"]}
-        with pytest.raises(KeyError, match="train_depth_gt"):
+        with pytest.raises(KeyError, match="data.train.load_depth"):
             _module().training_losses(batch)
 
     def test_flip_averaged_prediction_is_mirror_symmetric(self):
-        net = tiny_net().eval()
+        module = _module().eval()
         image = torch.rand(2, 3, 64, 128)
+        batch = {keys.IMAGE: {0: image}, keys.CONDITION: ["day-clear"] * 2}
+        mirrored = {keys.IMAGE: {0: image.flip(-1)}, keys.CONDITION: ["day-clear"] * 2}
         with torch.no_grad():
-            depth = flip_average_depth(net, image, ["day-clear"] * 2, 0.1, 80.0)
-            mirrored = flip_average_depth(net, image.flip(-1), ["day-clear"] * 2, 0.1, 80.0)
-            single = flip_average_depth(net, image, ["day-clear"] * 2, 0.1, 80.0, False)
+            depth = module.evaluation_depth(batch, "test")
+            depth_of_mirror = module.evaluation_depth(mirrored, "test")
+            single = module.predict_depth(batch)
         assert depth.shape == (2, 1, 64, 128)
-        assert torch.allclose(depth, mirrored.flip(-1), atol=1e-5)
+        assert torch.allclose(depth, depth_of_mirror.flip(-1), atol=1e-5)
         assert not torch.allclose(depth, single)
 
     def test_pp_metrics_take_the_mean_of_the_two_depths(self):
-        """``evaluate_batch(..., metrics_pp)``: the pp metrics see AdaBins' flip average, the
-        raw ones the single prediction (val_flip_average=False)."""
-        module = _module().eval()
+        """Validation with ``val_flip_post_process``: the pp metrics see AdaBins' flip average,
+        the raw ones the single prediction (val_flip_average=False)."""
+        module = _module(val_flip_post_process=True).eval()
         image = torch.rand(2, 3, 64, 128, generator=torch.Generator().manual_seed(3))
         gt = torch.rand(2, 1, 64, 128, generator=torch.Generator().manual_seed(4)) * 30 + 1
         batch = {keys.IMAGE: {0: image}, keys.CONDITION: ["night-rain", "day-clear"],
                  keys.DEPTH_GT: gt}
-        raw, pp = (DepthMetrics(median_scaling=False) for _ in range(2))
         with torch.no_grad():
-            module.evaluate_batch(batch, raw, pp)
-            mean = flip_average_depth(module.depth_net, image, batch[keys.CONDITION], 0.1, 80.0)
+            module.validation_step(batch, 0)
+            net, conditions = module.depth_net, batch[keys.CONDITION]
+            mean = 0.5 * (adabins_depth(net, image, conditions, 0.1, 80.0)
+                          + adabins_depth(net, image.flip(-1), conditions, 0.1, 80.0).flip(-1))
         expected = DepthMetrics(median_scaling=False)
-        expected.update(mean, gt, batch[keys.CONDITION])
-        assert pp.compute()["all/abs_rel"] == pytest.approx(expected.compute()["all/abs_rel"])
-        assert pp.compute()["all/abs_rel"] != pytest.approx(raw.compute()["all/abs_rel"])
+        expected.update(mean, gt, conditions)
+        pp, raw = module.val_metrics_pp.compute(), module.val_metrics.compute()
+        assert pp["all/abs_rel"] == pytest.approx(expected.compute()["all/abs_rel"])
+        assert pp["all/abs_rel"] != pytest.approx(raw["all/abs_rel"])
 
     def test_evaluation_clips_to_the_metric_range(self):
         module = _module(eval_min_depth=5.0, eval_max_depth=6.0).eval()
+        batch = {keys.IMAGE: {0: torch.rand(1, 3, 64, 128)}, keys.CONDITION: ["day-rain"]}
         with torch.no_grad():
-            depth = module.evaluation_depth(torch.rand(1, 3, 64, 128), ["day-rain"])
+            depth = module.evaluation_depth(batch, "test")
         assert depth.min() >= 5.0 and depth.max() <= 6.0
 
 
@@ -187,7 +202,7 @@ def test_rain_ad_input_carries_its_source_frames_lidar(tiny_world: Path):
 
 def test_tiny_adabins_overfits_one_synthetic_batch(tiny_world: Path):
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=["method=supervised", "model=adabins_tiny",
+        cfg = compose("train", overrides=["method=supervised", "model=adabins",
                                           "dataset=synthetic", "model.bins.dropout=0.0"])
     torch.manual_seed(0)
     module = build_module(cfg.model, cfg.method, flip_probability=0.0)
@@ -216,7 +231,7 @@ def test_rows_encode_the_supervised_recipe():
     for (_, dataset), cfg in rows.items():
         assert cfg.method._target_ == "md4all.methods.supervised.Supervised"
         assert cfg.model.bins.patch_size == (4 if dataset == "synthetic" else 16)
-        assert cfg.trainer.max_epochs == 25 and cfg.dataset.datamodule.repeat == 1
+        assert cfg.trainer.max_epochs == 25 and cfg.data.repeat == 1
         assert cfg.augmentation.noise is None and cfg.model.normalizer.mode == "dataset"
     nus = {row: rows[row, "nuscenes"] for row in ("sup_all", "sup_day", "sup_ad_dTr",
                                                    "sup_ad_dnTr")}
@@ -230,4 +245,4 @@ def test_rows_encode_the_supervised_recipe():
         assert list(nus[row].mixing.conditions) == []
     for row in ("sup_ad_dTr", "sup_ad_dnTr"):
         assert list(nus[row].mixing.conditions) == ["rain"] and nus[row].mixing.x is None
-    assert nus["sup_all"].dataset.datamodule.batch_size == 16
+    assert nus["sup_all"].data.batch_size == 16

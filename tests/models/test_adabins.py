@@ -147,7 +147,7 @@ class TestSizes:
 
     def test_tiny_config_builds_and_runs_at_synthetic_size(self):
         with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-            cfg = compose("train", overrides=["method=supervised", "model=adabins_tiny"])
+            cfg = compose("train", overrides=["method=supervised", "model=adabins"])
         net = instantiate(cfg.model.depth_net)
         assert isinstance(net, AdaBins) and parameter_count(net) < 1_500_000
         with torch.no_grad():

@@ -108,7 +108,7 @@ class TestConfigs:
             cfg = compose("translate", overrides=[f"dataset={dataset}", "translator=image_rain"])
         assert (cfg.dataset.height, cfg.dataset.width) == size
         assert cfg.translate.split == "train" and cfg.translate.source_condition == "day-clear"
-        assert cfg.dataset.datamodule.train.conditions == ["day-clear"]
+        assert cfg.data.train.conditions == ["day-clear"]
 
 
 class TestGanTableRows:
@@ -139,7 +139,7 @@ class TestGanTableRows:
         assert fork.mixing.conditions == ["night"] == degraded.mixing.conditions
         assert cycle.mixing.conditions == ["night-cyclegan"]
         assert fork.augmentation.erasing is None and cycle.augmentation.erasing is None
-        erasing = degraded.dataset.datamodule.erasing
+        erasing = degraded.data.erasing
         assert erasing.probability == 0.1 and list(erasing.scale) == [0.05, 0.10]
         assert list(erasing.ratio) == [0.3, 3.3]
 

@@ -15,13 +15,13 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from fixtures.robotcar import make_tiny_robotcar
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer
 from md4all.data.nuscenes import NuScenesDepth
 from md4all.data.robotcar.prepare import prepare
-from md4all.data.robotcar.testing import make_tiny_robotcar
 from md4all.data.transforms import resize_image
 from md4all.translate import translate
 from md4all.translation.batch import MANIFEST, frame_filenames, translate_split
@@ -196,9 +196,9 @@ def test_robotcar_crop_resize_and_layout(tmp_path: Path) -> None:
     prepare(root)
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("translate", overrides=["dataset=robotcar", f"dataset.root={root}",
-                                              f"paths.data_dir={tmp_path}", "model=small",
+                                              f"paths.data_dir={tmp_path}",
                                               "dataset.height=64", "dataset.width=128"])
-    factory = instantiate(cfg.dataset.datamodule).factories["train"]
+    factory = instantiate(cfg.data).factories["train"]
     manifest = translate_split(factory, Identity(), "identity", 64, 128, num_workers=0,
                                progress=False)
     assert frame_filenames(factory(), 0) is not None  # reruns skip without reading images

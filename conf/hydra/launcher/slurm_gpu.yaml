@@ -17,7 +17,7 @@ timeout_min: ${oc.decode:${oc.env:MD4ALL_SLURM_TIMEOUT_MIN,2880}}
 nodes: 1
 gpus_per_node: ${oc.decode:${oc.env:MD4ALL_SLURM_GPUS,1}}
 tasks_per_node: ${.gpus_per_node}
-# DataLoader workers (dataset.datamodule.num_workers, 8 on nuScenes) + the training process.
+# DataLoader workers (data.num_workers, 8 on nuScenes) + the training process.
 cpus_per_task: ${oc.decode:${oc.env:MD4ALL_SLURM_CPUS_PER_TASK,10}}
 mem_gb: ${oc.decode:${oc.env:MD4ALL_SLURM_MEM_GB,64}}
 # How many rows of a sweep run at once.

@@ -72,7 +72,7 @@ def _run_stats(args: argparse.Namespace) -> int:
 
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("train", overrides=["paths.root_dir=.", "paths.run_dir=.", *args.overrides])
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     datamodule.prepare_data()
     split_kwargs = {} if args.conditions is None else {"conditions": args.conditions}
     if args.split != "train":
@@ -139,7 +139,7 @@ def _add_check(commands: argparse._SubParsersAction) -> None:
         description="Compose the training config as `python -m md4all.train` does and read "
         "every file the run will read; print one Markdown report. Exit status 0 only when the "
         "run can start, e.g. `python -m md4all.data check dataset=nuscenes method=dd "
-        "method.teacher=outputs/base`.",
+        "teacher=outputs/base`.",
     )
     p.add_argument("overrides", nargs="*", help="the run's Hydra overrides, e.g. dataset=nuscenes")
     p.add_argument("--sample", type=int, default=None, metavar="N",

@@ -22,13 +22,23 @@ log = logging.getLogger(__name__)
 DatasetFactory = Callable[..., Dataset]
 
 
-def split_reader(reader: DatasetFactory, **split_kwargs: Any) -> DatasetFactory:
+def split_reader(reader: DatasetFactory, split_args: Mapping[str, Any] | None = None,
+                 **split_kwargs: Any) -> DatasetFactory:
     """Bind one split's arguments (``split``, ``conditions`` ...) to a dataset reader factory.
 
-    Configs define the reader once (root, cache, quirk switches) and each split as
-    ``split_reader(reader, split=..., ...)``; the DataModule adds ``transform=...``.
+    Configs define the reader once (root, cache, quirk switches); ``split_args`` are the
+    dataset's own arguments of the split (``dataset.splits.<split>``: ``split``, ``version``,
+    ``drop_static`` ...) and ``split_kwargs`` the DataModule's (``conditions``, ``frame_ids``,
+    ``load_depth``); the DataModule adds ``transform=...``.
+
+    Raises:
+        ValueError: a key given by both (names it).
     """
-    return functools.partial(reader, **split_kwargs)
+    args = dict(split_args or {})
+    both = sorted(set(args) & set(split_kwargs))
+    if both:
+        raise ValueError(f"split argument(s) {both} set both in dataset.splits and in data.*")
+    return functools.partial(reader, **args, **split_kwargs)
 
 
 class DepthDataModule(L.LightningDataModule):

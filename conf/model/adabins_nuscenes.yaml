@@ -1,4 +1,0 @@
-# The AdaBins size the supervised ablation rows use on dataset=nuscenes (model=adabins_${dataset}).
-defaults:
-  - adabins
-  - _self_

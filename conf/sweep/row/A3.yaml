@@ -1,4 +1,0 @@
-# @package _global_
-# Sweep row A3: ablation A3.
-defaults:
-  - override /ablation: A3

@@ -1,4 +1,0 @@
-# @package _global_
-# Sweep row A4: ablation A4.
-defaults:
-  - override /ablation: A4
