@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 
+from fixtures.nuscenes import make_tiny_nuscenes
 from md4all.data import keys
 from md4all.data.augment import HeavyNoise, RandomErasing
 from md4all.data.io import ImageReadError, write_image_atomic
 from md4all.data.mixing import ConditionMixer, translated_label
 from md4all.data.nuscenes import NuScenesDepth
-from md4all.data.testing import make_tiny_nuscenes
 from md4all.data.transforms import SampleTransform
 
 H, W = 64, 128

@@ -1,5 +1,5 @@
 """Tests for the nuScenes reader (md4all.data.nuscenes) and its index (md4all.data.nuscenes_index)
-on the tiny fixture (md4all.data.testing).
+on the tiny fixture (tests/fixtures/nuscenes.py).
 
 References: the official devkit (nuscenes-devkit 1.2.0) for projection, poses and splits, and
 values derived by hand from the fixture's known geometry.
@@ -15,12 +15,12 @@ from typing import Any
 import numpy as np
 import pytest
 
+from fixtures.nuscenes import SceneSpec, make_tiny_nuscenes
 from md4all.data import keys, nuscenes_index
 from md4all.data.conditions import FRAME_CONDITIONS
 from md4all.data.io import ImageReadError, PointCloudReadError
 from md4all.data.nuscenes import NuScenesDepth, lidar_depth_map
 from md4all.data.nuscenes_index import DatasetLayoutError
-from md4all.data.testing import SceneSpec, make_tiny_nuscenes
 
 ALL = FRAME_CONDITIONS
 MINI_TRAIN = {"scene-0061", "scene-0553", "scene-0655", "scene-0757", "scene-1077", "scene-1094"}

@@ -10,9 +10,9 @@ import pytest
 from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
+from fixtures.robotcar import LMS_FRONT, bayer_gbrg, write_camera_model
 from md4all.data.robotcar import camera, formats, laser
 from md4all.data.robotcar.poses import PoseTrack, build_se3
-from md4all.data.robotcar.testing import LMS_FRONT, bayer_gbrg, write_camera_model
 
 SIZE = (120, 160)
 INTRINSICS = (100.0, 90.0, 80.0, 60.0)
