@@ -18,7 +18,6 @@ from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
 from torch.utils.data import DataLoader
 
 from fixtures.robotcar import make_tiny_robotcar
-from fixtures.robotcar import make_tiny_robotcar
 from md4all.checkpoint_io import AtomicCheckpointIO, validate_checkpoint
 from md4all.config import conf_dir
 from md4all.data.robotcar import prepare as robotcar_prepare

@@ -13,8 +13,6 @@ import torch
 
 from fixtures.nuscenes import SceneSpec, make_tiny_nuscenes
 from fixtures.robotcar import make_tiny_robotcar
-from fixtures.nuscenes import SceneSpec, make_tiny_nuscenes
-from fixtures.robotcar import make_tiny_robotcar
 from md4all.data.__main__ import main
 from md4all.data.io import write_image_atomic
 from md4all.data.robotcar.formats import DAY_SCENE, NIGHT_SCENE

@@ -16,7 +16,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from fixtures.robotcar import make_tiny_robotcar
-from fixtures.robotcar import make_tiny_robotcar
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.io import read_image
