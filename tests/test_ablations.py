@@ -19,9 +19,9 @@ def _cfg(tiny_world: Path, run_dir: Path, *overrides: str):
         return compose("train", overrides=[
             "dataset=synthetic", "dataset.world.preset=tiny", f"paths.data_dir={tiny_world.parents[1]}",
             f"paths.root_dir={run_dir.parent}", f"paths.run_dir={run_dir}",
-            "dataset.datamodule.num_workers=0", "dataset.datamodule.batch_size=2",
+            "data.num_workers=0", "data.batch_size=2",
             "trainer.max_steps=2", "trainer.val_check_interval=2", "trainer.enable_progress_bar=false",
-            "+trainer.enable_model_summary=false", "method.sample_images_per_condition=0", *overrides,
+            "+trainer.enable_model_summary=false", "callbacks.samples.images_per_condition=0", *overrides,
         ])
 
 
@@ -61,7 +61,7 @@ def test_row_trains_two_steps(row: str, tiny_world: Path, teacher: Path, tmp_pat
     run_dir = tmp_path / row
     cfg = _cfg(tiny_world, run_dir, f"ablation={row}")
     if _needs_teacher(cfg):
-        cfg = _cfg(tiny_world, run_dir, f"ablation={row}", f"method.teacher={teacher}")
+        cfg = _cfg(tiny_world, run_dir, f"ablation={row}", f"teacher={teacher}")
     trainer = train(cfg)
     assert trainer.global_step == 2
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
@@ -74,7 +74,7 @@ def test_rows_encode_their_recipe(tiny_world: Path, tmp_path: Path) -> None:
     assert a6.model.normalizer.mode == "daytime" and a6.augmentation.noise.probability == 0.5
     a9 = _cfg(tiny_world, tmp_path / "b", "ablation=A9")
     assert a9.model.normalizer.mode == "dataset" and a9.mixing.conditions == ["night"]
-    a15 = _cfg(tiny_world, tmp_path / "c", "ablation=A15", "method.teacher=x")
+    a15 = _cfg(tiny_world, tmp_path / "c", "ablation=A15", "teacher=x")
     assert a15.method.eval_normalization.mode == "dataset"
     assert a15.mixing.conditions == ["night", "rain"]
     assert _cfg(tiny_world, tmp_path / "d", "ablation=A0").method.loss.velocity_weight == 0.0
@@ -84,5 +84,5 @@ def test_distillation_row_without_teacher_fails_early(tiny_world: Path, tmp_path
     with pytest.raises(ValueError, match="method.teacher"):
         train(_cfg(tiny_world, tmp_path / "run", "ablation=A14"))
     assert not (tmp_path / "run").exists()  # nothing was started
-    with pytest.raises(FileNotFoundError, match="method.teacher=/no/such"):
-        train(_cfg(tiny_world, tmp_path / "run", "ablation=A14", "method.teacher=/no/such"))
+    with pytest.raises(FileNotFoundError, match="teacher=/no/such"):
+        train(_cfg(tiny_world, tmp_path / "run", "ablation=A14", "teacher=/no/such"))

@@ -16,9 +16,9 @@ from md4all.config import conf_dir
 from md4all.data.sampling import EpochSampler, SeededSamples, sample_seed
 from md4all.train import train
 
-FAST = ["dataset=synthetic", "dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false",
-        "+trainer.enable_model_summary=false", "method.sample_images_per_condition=0"]
+FAST = ["dataset=synthetic", "dataset.world.preset=tiny", "data.num_workers=0",
+        "data.batch_size=2", "trainer.enable_progress_bar=false",
+        "+trainer.enable_model_summary=false", "callbacks.samples.images_per_condition=0"]
 # No validation, a last.ckpt after every step, bit-exact kernels.
 RESUMABLE = ["+trainer.limit_val_batches=0", "trainer.deterministic=true",
              "trainer.benchmark=false", "callbacks.last_every_n_steps.every_n_train_steps=1",
@@ -168,7 +168,7 @@ class TestNonFiniteLoss:
                               monkeypatch: pytest.MonkeyPatch) -> None:
         self.poison(monkeypatch, at_call=2)
         trainer = train(_cfg(tiny_world, tmp_path / "run", "trainer.max_steps=3",
-                             "trainer.skip_nonfinite=true"))
+                             "run.skip_nonfinite=true"))
         assert trainer.global_step == 3  # the skipped batch made no optimiser step
         assert trainer.lightning_module.skipped_nonfinite == 1
         state = trainer.lightning_module.state_dict()
@@ -200,7 +200,7 @@ def test_ddp_ranks_skip_a_nonfinite_batch_together(tiny_world: Path, tmp_path: P
     out = _run("md4all.train", *FAST, "trainer=ddp", "trainer.devices=2",
                "trainer.accelerator=cpu", f"paths.data_dir={tiny_world.parents[1]}",
                "trainer.max_steps=3", "+trainer.limit_val_batches=0",
-               "trainer.skip_nonfinite=true", "+callbacks.poison._target_=poison.PoisonRankOne",
+               "run.skip_nonfinite=true", "+callbacks.poison._target_=poison.PoisonRankOne",
                "+callbacks.poison.step=1", f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path,
                extra_path=tmp_path)
     assert out.returncode == 0, out.stderr[-4000:]
@@ -218,10 +218,10 @@ def test_ddp_ranks_skip_a_nonfinite_batch_together(tiny_world: Path, tmp_path: P
 
 
 def test_channels_last_gives_the_same_loss_and_gradients() -> None:
-    """trainer.channels_last only changes the memory layout of networks and batches."""
+    """run.channels_last only changes the memory layout of networks and batches."""
     from md4all.bench import synthetic_batch
+    from md4all.methods.base import channels_last_batch
     from md4all.methods.build import build_module
-    from md4all.methods.self_supervised import channels_last_batch
 
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("train", overrides=["dataset=synthetic", "paths.run_dir=."])
@@ -250,7 +250,7 @@ def test_channels_last_gives_the_same_loss_and_gradients() -> None:
 
 def test_channels_last_training_runs(tiny_world: Path, tmp_path: Path) -> None:
     trainer = train(_cfg(tiny_world, tmp_path / "cl", "trainer.max_steps=2",
-                         "trainer.channels_last=true"))
+                         "run.channels_last=true"))
     conv = trainer.lightning_module.depth_net.encoder.encoder.conv1.weight
     assert trainer.global_step == 2 and conv.is_contiguous(memory_format=torch.channels_last)
 
@@ -266,7 +266,7 @@ def test_bf16_mixed_precision_trains(tiny_world: Path, tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_compiled_networks_train_with_unchanged_keys(tiny_world: Path, tmp_path: Path) -> None:
     trainer = train(_cfg(tiny_world, tmp_path / "compiled", "trainer.max_steps=1",
-                         "trainer.compile=true"))
+                         "run.compile=true"))
     assert trainer.global_step == 1
     assert not any("_orig_mod" in key for key in trainer.lightning_module.state_dict())
     assert trainer.lightning_module.loss.compiled  # the photometric loss on compiled kernels

@@ -32,3 +32,8 @@ last_at_train_end:
   save_last: true
   every_n_epochs: 0               # no other trigger: only ModelCheckpoint.on_train_end saves
   enable_version_counter: false
+# Sample pictures after every validation and test: per condition the first N clean key frames,
+# input | predicted disparity | LiDAR GT, in samples/{val,test}_step*.png (0: none).
+samples:
+  _target_: md4all.methods.samples.SamplePictures
+  images_per_condition: 2

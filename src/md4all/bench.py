@@ -38,8 +38,8 @@ from torch.utils.flop_counter import FlopCounterMode, conv_flop_count
 from md4all.cli import UserError, entry_point
 from md4all.config import conf_dir
 from md4all.data import keys
+from md4all.methods.base import channels_last_batch
 from md4all.methods.build import build_module
-from md4all.methods.self_supervised import channels_last_batch
 
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
@@ -368,7 +368,7 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
     """Measure every row for each memory layout, side by side; returns a Markdown table.
 
     ``channels_last`` is what ``trainer.channels_last=true`` trains with (the networks and the
-    image batches converted, :func:`md4all.methods.self_supervised.channels_last_batch`);
+    image batches converted, :func:`md4all.methods.base.channels_last_batch`);
     ``channels_last+compile`` adds ``trainer.compile=true`` (compiles for ~1 min on 2 cores the
     first time; Inductor caches it).
     """

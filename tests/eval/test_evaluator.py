@@ -1,42 +1,25 @@
-"""Tests for md4all.eval.evaluator and md4all.evaluate: prediction hooks, flip post-processing
-end to end, the Lightning evaluation pass and the metrics.json of ``md4all.evaluate``."""
+"""Tests for md4all.eval.evaluator and md4all.evaluate: the Lightning evaluation pass of a
+method's predict_depth and flip post-processing, and the metrics.json of ``md4all.evaluate``."""
 
 from __future__ import annotations
 
 import json
-from contextlib import contextmanager
 from pathlib import Path
 
 import lightning as L
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
 from torch import nn
 from torch.utils.data import DataLoader
 
+from known_methods import KnownDepth, position_depth
 from md4all.config import conf_dir
 from md4all.data import keys
-from md4all.eval.evaluator import ProtocolEvaluator, flip_post_processed_depth, predict_depth
+from md4all.eval.evaluator import ProtocolEvaluator
 from md4all.eval.metrics import MODES, ProtocolMetrics, flip_post_process
 from md4all.evaluate import evaluate, evaluation_caps
 from md4all.methods.build import build_module
-
-
-class PositionDepth(nn.Module):
-    """Disparity 1 + column index whatever the image: not flip-equivariant, so pp != raw."""
-
-    def predict_depth(self, image: torch.Tensor, conditions) -> torch.Tensor:
-        batch, _, height, width = image.shape
-        disp = 1.0 + torch.arange(width, dtype=image.dtype).expand(batch, 1, height, width)
-        return 1.0 / disp
-
-
-class ContentDepth(nn.Module):
-    """Depth = 1 + 10 * red channel: flip-equivariant, so pp == raw."""
-
-    def predict_depth(self, image: torch.Tensor, conditions) -> torch.Tensor:
-        return 1.0 + 10.0 * image[:, :1]
 
 
 def _compose(name: str, *overrides: str):
@@ -45,91 +28,22 @@ def _compose(name: str, *overrides: str):
                                         *overrides])
 
 
-class TestFlipPostProcessedDepth:
-    def test_known_columns_of_a_position_dependent_model(self):
-        width = 41
-        image = torch.rand(2, 3, 3, width, generator=torch.Generator().manual_seed(0))
-        depth, depth_pp = flip_post_processed_depth(PositionDepth(), image, ["day-clear"] * 2)
-        disp = 1.0 + torch.arange(width, dtype=torch.float32)
-        mirrored = disp.flip(0)  # the mirrored image's prediction, mirrored back
-        fused = 1.0 / depth_pp[0, 0, 0]
-        torch.testing.assert_close(1.0 / depth[0, 0, 0], disp)
-        # W = 41: columns 0-2 take the mirrored prediction, 38-40 the original, 4-36 the mean.
-        torch.testing.assert_close(fused[:3], mirrored[:3])
-        torch.testing.assert_close(fused[38:], disp[38:])
-        torch.testing.assert_close(fused[4:37], 0.5 * (disp[4:37] + mirrored[4:37]))
-        torch.testing.assert_close(fused[3], 0.5 * mirrored[3] + 0.25 * (disp[3] + mirrored[3]))
-        expected = flip_post_process(1.0 / depth, torch.flip(1.0 / depth, dims=[-1]))
-        torch.testing.assert_close(1.0 / depth_pp, expected)
-
-    def test_adabins_rows_fuse_by_the_mean_of_the_two_depths(self):
-        """A method with ``pp_fusion="mean"`` (AdaBins' test-time flip, A.8): pp depth = the mean
-        of the depth and the mirrored depth, in every column (no ramp at the borders)."""
-        method = PositionDepth()
-        method.pp_fusion = "mean"
-        image = torch.rand(1, 3, 2, 41, generator=torch.Generator().manual_seed(0))
-        depth, depth_pp = flip_post_processed_depth(method, image, ["day-rain"])
-        depth_row = 1.0 / (1.0 + torch.arange(41, dtype=torch.float32))
-        torch.testing.assert_close(depth_pp[0, 0, 1], 0.5 * (depth_row + depth_row.flip(0)))
-        method.pp_fusion = "ramp"  # profile=official: md4all's disparity-space ramp
-        _, ramp = flip_post_processed_depth(method, image, ["day-rain"])
-        torch.testing.assert_close(1.0 / ramp[0, 0, 1, :3], 1.0 / depth_row.flip(0)[:3])
-
-    def test_supervised_config_fuses_by_mean_and_trains_without_a_gt_cap(self):
-        cfg = _compose("train", "dataset=synthetic", "ablation=sup_all")
-        assert cfg.method.pp_fusion == "mean" and cfg.method.loss.max_depth is None
-        official = _compose("train", "dataset=synthetic", "ablation=sup_all", "profile=official")
-        assert official.method.pp_fusion == "ramp"
-
-    def test_equivariant_model_is_unchanged(self):
-        image = torch.rand(1, 3, 4, 9, generator=torch.Generator().manual_seed(1))
-        depth, depth_pp = flip_post_processed_depth(ContentDepth(), image, ["night-clear"])
-        torch.testing.assert_close(depth_pp, depth)
+def test_supervised_config_fuses_by_mean_and_trains_without_a_gt_cap() -> None:
+    cfg = _compose("train", "dataset=synthetic", "ablation=sup_all")
+    assert cfg.method.pp_fusion == "mean" and cfg.method.loss.max_depth is None
+    official = _compose("train", "dataset=synthetic", "ablation=sup_all", "profile=official")
+    assert official.method.pp_fusion == "ramp"
 
 
-class TestPredictDepth:
-    def test_evaluation_depth_hook_without_its_own_flip_average(self):
-        calls = []
-
-        class Supervisedish(nn.Module):
-            def evaluation_depth(self, image, conditions, flip_average=None):
-                calls.append(flip_average)
-                return torch.full((image.shape[0], 1, 2, 2), 7.0)
-
-        out = predict_depth(Supervisedish(), torch.zeros(3, 3, 2, 2), ["a", "b", "c"])
-        assert calls == [False] and out.shape == (3, 1, 2, 2)
-
-    def test_depth_net_layout_uses_the_evaluation_normaliser(self):
-        cfg = _compose("train", "dataset=synthetic")
-        depth_net = instantiate(cfg.model.depth_net).eval()
-        entered = []
-
-        class Methodish(nn.Module):
-            def __init__(self) -> None:
-                super().__init__()
-                self.depth_net = depth_net
-
-            @contextmanager
-            def evaluation_normalizer(self):
-                entered.append(True)
-                yield
-
-        image = torch.rand(1, 3, 64, 128, generator=torch.Generator().manual_seed(2))
-        with torch.no_grad():
-            out = predict_depth(Methodish(), image, ["day-clear"])
-            expected = 1.0 / depth_net(image, ["day-clear"])[0]
-        assert entered == [True]
-        torch.testing.assert_close(out, expected)
-
-    def test_unsupported_method(self):
-        class Bare(nn.Module):
-            depth_net = nn.Identity()
-
-        with pytest.raises(TypeError, match="predict_depth"):
-            predict_depth(Bare(), torch.zeros(1, 3, 2, 2), ["day-clear"])
+def test_a_module_without_predict_depth_is_refused() -> None:
+    with pytest.raises(TypeError, match="predict_depth"):
+        ProtocolEvaluator(nn.Identity(), caps=(80,))
 
 
-def test_protocol_evaluator_through_trainer() -> None:
+@pytest.mark.parametrize("fusion", ["ramp", "mean"])
+def test_protocol_evaluator_through_trainer(fusion: str) -> None:
+    """Raw and pp metrics of every mode and cap equal those of the method's own predict_depth and
+    flip_post_processed_depth, fused as its pp_fusion says."""
     gen = torch.Generator().manual_seed(3)
     items = []
     for condition in ["day-clear", "night-rain", "day-rain", "night-clear"]:
@@ -138,15 +52,17 @@ def test_protocol_evaluator_through_trainer() -> None:
         items.append({keys.IMAGE: {0: torch.rand(3, 4, 6, generator=gen)},
                       keys.CONDITION: condition, keys.DEPTH_GT: gt})
     loader = DataLoader(items, batch_size=2)
-    evaluator = ProtocolEvaluator(PositionDepth(), caps=(40, 80))
+    method = KnownDepth(position_depth, pp_fusion=fusion)
+    evaluator = ProtocolEvaluator(method, caps=(40, 80))
     trainer = L.Trainer(accelerator="cpu", logger=False, enable_progress_bar=False,
                         enable_model_summary=False, enable_checkpointing=False)
     trainer.test(evaluator, dataloaders=loader, verbose=False)
     reference = ProtocolMetrics(caps=(40, 80))
     for batch in loader:
-        image = batch[keys.IMAGE][0]
-        depth, depth_pp = flip_post_processed_depth(PositionDepth(), image,
-                                                    batch[keys.CONDITION])
+        depth = position_depth(batch[keys.IMAGE][0])
+        mirrored = position_depth(batch[keys.IMAGE][0]).flip(-1)
+        depth_pp = (0.5 * (depth + mirrored) if fusion == "mean"
+                    else 1.0 / flip_post_process(1.0 / depth, 1.0 / mirrored))
         reference.update(depth, batch[keys.DEPTH_GT], batch[keys.CONDITION], depth_pp=depth_pp)
     expected = reference.compute()
     assert evaluator.results.keys() == expected.keys()
@@ -180,7 +96,7 @@ def test_evaluate_writes_every_mode_cap_and_condition(
     run_dir = tmp_path / "eval"
     cfg = _compose("evaluate", "dataset=synthetic", "dataset.world.preset=tiny",
                    f"paths.data_dir={tiny_world.parents[1]}", f"paths.run_dir={run_dir}",
-                   f"checkpoint={untrained_checkpoint}", "dataset.datamodule.num_workers=0",
+                   f"checkpoint={untrained_checkpoint}", "data.num_workers=0",
                    "trainer.enable_progress_bar=false", "eval.caps=[40,60]", "split=test")
     results = evaluate(cfg)
     metrics = json.loads((run_dir / "metrics.json").read_text())
@@ -231,7 +147,7 @@ def test_evaluate_reads_last_ckpt_unless_best_is_asked_and_records_it(
         run_dir = tmp_path / f"eval-{choice}"
         cfg = _compose("evaluate", "dataset=synthetic", "dataset.world.preset=tiny",
                        f"paths.data_dir={tiny_world.parents[1]}", f"paths.run_dir={run_dir}",
-                       f"checkpoint={folder.parent}", "dataset.datamodule.num_workers=0",
+                       f"checkpoint={folder.parent}", "data.num_workers=0",
                        "trainer.enable_progress_bar=false", "eval.flip=false",
                        "eval.print_modes=[raw]", *([f"eval.checkpoint={choice}"]
                                                    if choice == "best" else []))

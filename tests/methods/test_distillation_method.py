@@ -17,7 +17,8 @@ from md4all.data import keys
 from md4all.eval.metrics import DepthMetrics, flip_post_process
 from md4all.losses.distillation import DistillationLoss
 from md4all.methods.build import build_module, load_module, resolve_checkpoint
-from md4all.methods.distillation import DayDistillation, load_teacher_depth_net
+from md4all.methods.distillation import DayDistillation
+from md4all.methods.teacher import load_teacher_depth_net
 from md4all.models.depth_net import DepthNet
 from md4all.models.normalization import InputNormalizer
 
@@ -33,7 +34,7 @@ def _encoder(num_input_images: int) -> dict[str, Any]:
 
 
 def model_config(normalizer: dict[str, Any]) -> dict[str, Any]:
-    """conf/model/small.yaml, resolved, with tiny widths."""
+    """conf/model/resnet18.yaml with the synthetic size, resolved, with tiny widths."""
     return {
         "depth_net": {
             "_target_": "md4all.models.depth_net.DepthNet", "encoder": _encoder(1),
@@ -241,9 +242,9 @@ def test_student_flip_is_undone(teacher_ckpt: Path) -> None:
 def test_missing_teacher_fails_at_fit_start(tmp_path: Path) -> None:
     missing = tmp_path / "no_such_baseline.ckpt"
     module = make_dd(missing)  # building does not need the teacher
-    with pytest.raises(FileNotFoundError, match=r"no_such_baseline\.ckpt.*method\.teacher=PATH"):
+    with pytest.raises(FileNotFoundError, match=r"no_such_baseline\.ckpt.*teacher=PATH"):
         trainer(tmp_path).fit(module, train_dataloaders=loader(make_batch()))
-    with pytest.raises(ValueError, match="needs a teacher.*method.teacher=PATH"):
+    with pytest.raises(ValueError, match="needs a teacher.*teacher=PATH"):
         trainer(tmp_path).fit(make_dd(None), train_dataloaders=loader(make_batch()))
 
 
@@ -275,7 +276,7 @@ def test_dd_config_composes_and_builds(teacher_ckpt: Path, tmp_path: Path) -> No
     base = ["dataset=synthetic", "method=dd", "paths.root_dir=.", "paths.run_dir=.",
             f"paths.data_dir={tmp_path}"]
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=[*base, f"method.teacher={teacher_ckpt}"])
+        cfg = compose("train", overrides=[*base, f"teacher={teacher_ckpt}"])
         unset = compose("train", overrides=base)
     assert cfg.method.loss.space == "disparity"
     assert cfg.method.teacher_bn_mode == "eval"

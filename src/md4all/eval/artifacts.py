@@ -36,6 +36,7 @@ from md4all.data.conditions import DAY_RAIN, NIGHT_RAIN
 from md4all.data.io import read_lidar_bin
 from md4all.data.nuscenes import NuScenesDepth, lidar_depth_map
 from md4all.data.nuscenes_index import LIDAR
+from md4all.eval.evaluator import image_batch
 from md4all.eval.metrics import DepthMetrics
 from md4all.eval.results import metrics_table
 
@@ -88,19 +89,10 @@ def artifact_pixels(points: np.ndarray, artifact: np.ndarray, cam_from_lidar: np
 
 
 def module_predictor(module: L.LightningModule) -> Predictor:
-    """The depth ``[B,1,H,W]`` a method is evaluated with, for clean frames ``[B,3,H,W]``.
-
-    :class:`~md4all.methods.supervised.Supervised`: its ``evaluation_depth`` (flip-averaged as in
-    its test); the self-supervised methods: ``1 / disparity`` at scale 0.
-    """
-    if hasattr(module, "evaluation_depth"):
-        return lambda image, conditions: module.evaluation_depth(image, conditions)
-
-    def predict(image: Tensor, conditions: list[str]) -> Tensor:
-        with module.evaluation_normalizer():
-            return 1.0 / module.depth_net(image, conditions)[0]
-
-    return predict
+    """The depth ``[B,1,H,W]`` a method's own test scores, for clean frames ``[B,3,H,W]``: its
+    ``evaluation_depth(batch, "test")`` (:class:`~md4all.methods.base.DepthMethod`; AdaBins
+    flip-averaged as in its test, the self-supervised methods' single prediction)."""
+    return lambda image, conditions: module.evaluation_depth(image_batch(image, conditions), "test")
 
 
 def _rain_items(dataset: NuScenesDepth) -> list[int]:

@@ -23,7 +23,7 @@ from torch.utils.data import Dataset
 
 from md4all.data import keys
 from md4all.data.conditions import FRAME_CONDITIONS
-from md4all.eval.evaluator import predict_depth
+from md4all.eval.evaluator import image_batch
 from md4all.viz.colormap import colorize_depth, colorize_disparity, colorize_sparse_depth
 from md4all.viz.figures import FONT, FONT_SCALE, FONT_THICKNESS, LABEL_PAD, save_depth_grid
 
@@ -93,7 +93,8 @@ def comparison_rows(
     Args:
         dataset: evaluation items (``IMAGE[0]`` ``[3,H,W]``, ``DEPTH_GT`` ``[1,Hg,Wg]``).
         samples: ``(condition, index)`` pairs, e.g. from :func:`pick_samples`.
-        models: column name -> trained method (evaluated with :func:`predict_depth`).
+        models: column name -> trained method (a :class:`~md4all.eval.evaluator.DepthPredictor`,
+            drawn by its ``predict_depth``).
         max_depth: far end of the GT (and ``shared``) colour scale, metres.
         colour: ``image`` (per-prediction normalisation) or ``shared`` (see the module doc).
     """
@@ -110,7 +111,7 @@ def comparison_rows(
         gt = downsample_sparse_depth(item[keys.DEPTH_GT][0].float(), size)
         row = [rgb, colorize_sparse_depth(gt.numpy(), max_depth, background=rgb, cmap=CMAP)]
         for model in models.values():
-            depth = predict_depth(model, image[None].to(device), [condition])
+            depth = model.predict_depth(image_batch(image[None].to(device), [condition]))
             depth = F.interpolate(depth.float(), size=size, mode="bilinear", align_corners=True)
             depth = depth[0, 0].cpu().numpy()
             row.append(colorize_disparity(1.0 / depth, cmap=CMAP) if colour == "image"

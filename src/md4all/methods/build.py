@@ -54,6 +54,35 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path} is not a loadable md4all checkpoint: {error}") from error
 
 
+_SELF_SUPERVISED = "md4all.methods.self_supervised.SelfSupervised"
+_DISTILLATION = "md4all.methods.distillation.DayDistillation"
+_SUPERVISED = "md4all.methods.supervised.Supervised"
+#: Arguments that the build_config of checkpoints written by earlier versions holds and that the
+#: objects no longer take, by ``_target_`` (of the method or of a config nested in it).
+#: :func:`load_module` drops them. ``sample_images_per_condition`` is now the sample-pictures
+#: callback's ``callbacks.samples.images_per_condition``; Supervised's ``pose_temporal_ordering``
+#: and OneCycle's ``step_size`` came from the synthetic preset's self-supervised keys.
+RETIRED_KEYS: dict[str, tuple[str, ...]] = {
+    _SELF_SUPERVISED: ("sample_images_per_condition",),
+    _DISTILLATION: ("sample_images_per_condition",),
+    _SUPERVISED: ("sample_images_per_condition", "pose_temporal_ordering"),
+    "md4all.methods.supervised.one_cycle": ("step_size",),
+}
+
+
+def drop_retired_keys(config: Any) -> Any:
+    """Remove :data:`RETIRED_KEYS` from every ``_target_`` node of a plain config, in place."""
+    if isinstance(config, dict):
+        for key in RETIRED_KEYS.get(config.get("_target_"), ()):
+            config.pop(key, None)
+        for value in config.values():
+            drop_retired_keys(value)
+    elif isinstance(config, list):
+        for value in config:
+            drop_retired_keys(value)
+    return config
+
+
 #: Which checkpoint of a run folder: its ``last.ckpt`` (the authors' teacher, spec §9; the end
 #: of training) or the best by ``method.monitor`` (chosen on the val split, which the nuScenes
 #: tables also report: optimistic there).
@@ -97,7 +126,8 @@ def load_module(path: str | Path, which: str = "last", **method_overrides: Any
     """Rebuild the LightningModule stored in a checkpoint written by ``md4all.train``.
 
     ``path`` is a file or a run folder (``which``: see :func:`resolve_checkpoint`). ImageNet
-    initialisation is skipped (the checkpoint holds the trained weights).
+    initialisation is skipped (the checkpoint holds the trained weights); arguments that older
+    versions stored and the methods no longer take are dropped (:data:`RETIRED_KEYS`).
     """
     path = resolve_checkpoint(path, which)
     checkpoint = read_checkpoint(path)
@@ -108,6 +138,7 @@ def load_module(path: str | Path, which: str = "last", **method_overrides: Any
             "md4all.train? (authors' checkpoints: convert them first)"
         )
     build = json.loads(build)
+    drop_retired_keys(build["method"])
     model_cfg = build["model"]
     for net in ("depth_net", "pose_net"):
         if net in model_cfg:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import logging
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -15,13 +14,10 @@ from typing_extensions import override
 from md4all.data import keys
 from md4all.losses.distillation import DistillationLoss
 from md4all.losses.self_supervised import SelfSupervisedLoss
-from md4all.methods.build import CHECKPOINT_CHOICES, load_module
-from md4all.methods.self_supervised import (
-    DepthMethod,
-    OptimizerFactory,
-    SchedulerFactory,
-    relative_poses,
-)
+from md4all.methods.base import DepthMethod
+from md4all.methods.build import CHECKPOINT_CHOICES
+from md4all.methods.self_supervised import relative_poses
+from md4all.methods.teacher import load_teacher_depth_net
 from md4all.models.depth_net import DepthNet
 
 log = logging.getLogger(__name__)
@@ -46,23 +42,6 @@ def select(batch: Mapping[str, Any], mask: Tensor) -> dict[str, Any]:
     return out
 
 
-def load_teacher_depth_net(path: str | Path, which: str = "last") -> DepthNet:
-    """The depth net of a checkpoint written by ``md4all.train`` (a .ckpt or its run folder;
-    ``which`` checkpoint of a folder: ``last`` or ``best``)."""
-    hint = ("the DD teacher must be a baseline checkpoint written by md4all.train (a .ckpt file "
-            "or its run folder): method.teacher=PATH")
-    try:
-        module = load_module(path, which)
-    except FileNotFoundError as error:
-        raise FileNotFoundError(f"DD teacher not found at {path}: {hint} ({error})") from error
-    except ValueError as error:
-        raise ValueError(f"DD teacher {path} cannot be loaded: {hint} ({error})") from error
-    depth_net = getattr(module, "depth_net", None)
-    if not isinstance(depth_net, DepthNet):
-        raise ValueError(f"DD teacher {path} holds no depth_net ({type(module).__name__}): {hint}")
-    return depth_net
-
-
 class DayDistillation(DepthMethod):
     """Train a depth net only by matching a frozen teacher's disparities (md4all-DD).
 
@@ -79,20 +58,9 @@ class DayDistillation(DepthMethod):
     Args:
         depth_net: the student, the network that is trained and deployed.
         teacher: path of the baseline checkpoint (.ckpt or run folder); needed only to fit.
+        loss: the distillation loss.
         teacher_checkpoint: which checkpoint of a teacher run folder: ``last`` (the authors'
             ``last.ckpt``, spec §9) or ``best`` (the best by the baseline's monitor).
-        loss: the distillation loss.
-        optimizer: ``f(params) -> Optimizer`` (Hydra ``_partial_``); it gets the student only.
-        scheduler: ``f(optimizer) -> LRScheduler`` or ``None``.
-        scheduler_interval: ``epoch`` (authors) or ``step``.
-        flip_probability: chance that a whole batch's student input is mirrored (spec §5.5).
-        eval_min_depth, eval_max_depth: GT validity range of the metrics.
-        monitor: the metric the best checkpoint is chosen by (kept for the record).
-        val_flip_post_process: also validate the flip post-processed depth (``val/.../*_pp``,
-            the authors' monitor ``abs_rel_pp``; one more forward pass per validation batch).
-        sample_images_per_condition: pictures per condition written after each evaluation.
-        eval_normalization: test-time input normalisation instead of the depth net's own
-            (``None``: the net's own; ablation A15 uses ``{mode: dataset}``).
         teacher_bn_mode: ``"eval"`` (BN running stats, frozen) or ``"train"`` (the authors' Q5:
             batch statistics, running stats updated; they only matter if the teacher is later
             run in eval mode, which DD never does).
@@ -105,7 +73,11 @@ class DayDistillation(DepthMethod):
             loss is the sample-weighted mean of the two parts. ``None``: distillation only (DD).
         pose_temporal_ordering: the pose-input order with ``easy_loss`` (see
             :func:`md4all.methods.self_supervised.relative_poses`).
-        build_config: the model/method config as JSON, stored in checkpoints (``load_module``).
+        **shared: the arguments of every method (:class:`~md4all.methods.base.DepthMethod`:
+            ``optimizer``, which gets the student only, ``flip_probability`` of the whole batch's
+            student input, ``eval_*``, ...); here ``monitor`` defaults to the authors' DD monitor
+            ``val/night/abs_rel_pp`` and ``val_flip_post_process`` to ``True`` (one more
+            forward pass per validation batch).
     """
 
     def __init__(
@@ -113,25 +85,17 @@ class DayDistillation(DepthMethod):
         depth_net: DepthNet,
         teacher: str | None,
         loss: DistillationLoss,
-        optimizer: OptimizerFactory,
-        scheduler: SchedulerFactory | None = None,
-        scheduler_interval: str = "epoch",
-        flip_probability: float = 0.5,
-        eval_min_depth: float = 0.1,
-        eval_max_depth: float = 80.0,
-        eval_normalization: Mapping[str, Any] | None = None,
-        monitor: str = "val/night/abs_rel_pp",
-        val_flip_post_process: bool = True,
-        sample_images_per_condition: int = 2,
+        teacher_checkpoint: str = "last",
         teacher_bn_mode: str = "eval",
         teacher_normalization: str = "teacher",
-        teacher_checkpoint: str = "last",
         pose_net: nn.Module | None = None,
         easy_loss: SelfSupervisedLoss | None = None,
         pose_temporal_ordering: bool = False,
-        build_config: str | None = None,
+        **shared: Any,
     ) -> None:
-        super().__init__()
+        shared.setdefault("monitor", "val/night/abs_rel_pp")
+        shared.setdefault("val_flip_post_process", True)
+        super().__init__(**shared)
         if teacher_bn_mode not in TEACHER_BN_MODES:
             raise ValueError(
                 f"teacher_bn_mode must be one of {TEACHER_BN_MODES}, got {teacher_bn_mode!r}"
@@ -156,9 +120,6 @@ class DayDistillation(DepthMethod):
         self.teacher_checkpoint = teacher_checkpoint
         self.teacher_bn_mode = teacher_bn_mode
         self.teacher_normalization = teacher_normalization
-        self.init_training(optimizer, scheduler, scheduler_interval, flip_probability)
-        self.init_evaluation(eval_min_depth, eval_max_depth, sample_images_per_condition,
-                             eval_normalization, val_flip_post_process=val_flip_post_process)
         # A tuple, so nn.Module does not register the teacher (see the class docstring).
         self._teacher: tuple[DepthNet, ...] = ()
 
@@ -176,7 +137,7 @@ class DayDistillation(DepthMethod):
         if self._teacher:
             return self._teacher[0]
         if self.teacher_path is None:
-            raise ValueError("DayDistillation needs a teacher to fit: set method.teacher=PATH to "
+            raise ValueError("DayDistillation needs a teacher to fit: set teacher=PATH to "
                              "a baseline checkpoint written by md4all.train")
         teacher = load_teacher_depth_net(self.teacher_path, self.teacher_checkpoint)
         if self.teacher_normalization == "student":
@@ -205,6 +166,13 @@ class DayDistillation(DepthMethod):
         with torch.no_grad():
             return teacher(batch[keys.IMAGE][0], list(batch[keys.CONDITION]))
 
+    @override
+    def predict_depth(self, batch: Mapping[str, Any]) -> Tensor:
+        """1 / the student's scale-0 disparity ``[B,1,H,W]`` (test-time normaliser)."""
+        with self.evaluation_normalizer():
+            return self.depth_net.predict_depth(batch[keys.IMAGE][0], list(batch[keys.CONDITION]))
+
+    @override
     def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         """``{"loss", "distillation", ...}`` of one batch; ``"loss"`` is optimised."""
         disps = self.predict_disparities(batch)
@@ -235,6 +203,7 @@ class DayDistillation(DepthMethod):
             total = total + ss["loss"] * easy.sum() / batch_size
         return {"loss": total, **terms}
 
+    @override
     def networks(self) -> dict[str, nn.Module]:
         """The networks a checkpoint holds, by attribute name (not the teacher)."""
         nets: dict[str, nn.Module] = {"depth_net": self.depth_net}
