@@ -64,7 +64,7 @@ OFFSET = {"abs_rel": 0.01, "sq_rel": -0.1, "rmse": 0.5, "a1": -0.02}  # ours = p
 def _fake_runs(table_id: str, root: Path) -> None:
     """metrics.json for every row that is ours: the paper's value plus OFFSET (a1 in %)."""
     from md4all.eval.metrics import protocol_key
-    from md4all.experiments import load_table, metrics_path
+    from md4all.eval.tables import load_table, metrics_path
 
     table = load_table(table_id)
     files: dict[Path, dict[str, float]] = {}
@@ -85,7 +85,7 @@ def _fake_runs(table_id: str, root: Path) -> None:
 
 
 def metrics_path_of(table_id: str, root: Path, prefix: str) -> Path:
-    from md4all.experiments import load_table, metrics_path
+    from md4all.eval.tables import load_table, metrics_path
 
     row = next(r for r in load_table(table_id).our_rows if r.name.startswith(prefix))
     return metrics_path(root, row)
@@ -98,7 +98,7 @@ def test_paper_table_side_by_side(tmp_path: Path, capsys: pytest.CaptureFixture[
     markdown = (tmp_path / "out" / "table2.md").read_text()
     assert markdown in printed
     lines = markdown.splitlines()
-    assert "| method | run / mode / checkpoint | day-clear absRel paper | ours | Δ |" in lines[4]
+    assert "| method | run / mode / checkpoint | day-clear AbsRel paper | ours | Δ |" in lines[4]
     dd = next(line for line in lines if line.startswith("| md4all-DD"))
     cells = [c.strip() for c in dd.strip("|").split("|")]
     record = metrics_path_of("table2", tmp_path, "md4all-DD").parent / "checkpoint.json"
@@ -108,7 +108,7 @@ def test_paper_table_side_by_side(tmp_path: Path, capsys: pytest.CaptureFixture[
     labels = [line.split("|")[2] for line in lines[6:] if "(paper only)" not in line]
     assert any("last (epoch 19, step 1" in cell for cell in labels)
     assert any("checkpoint ?" in cell for cell in labels)
-    assert cells[2:5] == ["0.1128", "0.1228", "+0.0100"]  # absRel: paper, ours, Δ
+    assert cells[2:5] == ["0.1128", "0.1228", "+0.0100"]  # AbsRel: paper, ours, Δ
     assert cells[11:14] == ["87.13", "85.13", "-2.00"]  # day δ1 in %
     assert cells[23:26] == ["84.86", "82.86", "-2.00"]  # night δ1
     md2 = next(line for line in lines if line.startswith("| Monodepth2"))
@@ -130,12 +130,12 @@ def test_paper_table_with_caps_per_column(tmp_path: Path,
     _fake_runs("nuscenes-test", tmp_path)
     assert main(["nuscenes-test", "--root", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "all 40m absRel paper" in out and "all 80m δ1 paper" in out
+    assert "all 40m AbsRel paper" in out and "all 80m δ1 paper" in out
     assert "nuscenes/A14 pp@80m (no-daytime-norm)" in out
 
 
 def test_missing_row_fails_loudly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from md4all.experiments import load_table, metrics_path
+    from md4all.eval.tables import load_table, metrics_path
 
     _fake_runs("table1", tmp_path)
     table = load_table("table1")
@@ -194,8 +194,8 @@ class _Constant(torch.nn.Module):
         super().__init__()
         self.depth = depth
 
-    def predict_depth(self, batch: dict) -> torch.Tensor:
-        return torch.full((batch["image"][0].shape[0], 1, 4, 6), self.depth)
+    def predict_depth(self, image: torch.Tensor, conditions) -> torch.Tensor:
+        return torch.full((image.shape[0], 1, 4, 6), self.depth)
 
 
 def test_downsample_sparse_depth_keeps_the_nearest_point() -> None:

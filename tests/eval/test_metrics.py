@@ -10,6 +10,7 @@ import torch
 
 from md4all.data.conditions import EVAL_GROUPS, groups_of
 from md4all.eval.metrics import (
+    METRIC_LABELS,
     METRIC_NAMES,
     DepthMetrics,
     ProtocolMetrics,
@@ -18,6 +19,7 @@ from md4all.eval.metrics import (
     flip_post_process,
     median_scale,
     protocol_key,
+    table_units,
 )
 
 
@@ -113,6 +115,11 @@ class TestComputeDepthMetrics:
     def test_shape_mismatch_raises(self):
         with pytest.raises(ValueError, match="same shape"):
             compute_depth_metrics(torch.ones(2, 3), torch.ones(3, 2))
+
+
+def test_table_units_give_delta_in_percent_and_errors_as_they_are() -> None:
+    assert [table_units(n, 0.25) for n in METRIC_NAMES] == [0.25] * 4 + [25.0] * 3
+    assert set(METRIC_LABELS) == set(METRIC_NAMES)  # every metric has a table header
 
 
 class TestMedianScale:

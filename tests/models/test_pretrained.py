@@ -19,7 +19,7 @@ from hydra import compose, initialize_config_dir
 
 from helpers import run_module
 from md4all.config import conf_dir
-from md4all.experiments import load_tables, run_registry
+from md4all.eval.tables import load_tables, run_registry
 from md4all.models.efficientnet import EfficientNet
 from md4all.models.pretrained import FAMILIES, check_encoder_weights
 from md4all.models.resnet import ResNetEncoder

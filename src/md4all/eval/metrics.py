@@ -21,6 +21,10 @@ from torchmetrics import Metric
 from md4all.data.conditions import EVAL_GROUPS
 
 METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3")
+# Table headers of the metrics; δ1..δ3 are fractions in the metric dicts, percentages in tables.
+METRIC_LABELS = {"abs_rel": "AbsRel", "sq_rel": "SqRel", "rmse": "RMSE", "rmse_log": "RMSElog",
+                 "a1": "δ1", "a2": "δ2", "a3": "δ3"}
+PERCENT_METRICS = frozenset({"a1", "a2", "a3"})
 MEDIAN_SUFFIX = "_med"
 # The evaluation modes and the authors' CSV suffixes they correspond to (spec §10).
 MODES = ("raw", "pp", "med", "pp_med")
@@ -34,6 +38,16 @@ def _check_same_shape(pred: Tensor, gt: Tensor) -> None:
             f"pred and gt must have the same shape, got pred {tuple(pred.shape)} "
             f"and gt {tuple(gt.shape)}"
         )
+
+
+def table_units(name: str, value: float) -> float:
+    """``value`` of metric ``name`` as tables print it: δ1..δ3 in percent, the errors as they are.
+
+    Example:
+        >>> table_units("a1", 0.5), table_units("rmse", 0.5)
+        (50.0, 0.5)
+    """
+    return 100.0 * value if name in PERCENT_METRICS else value
 
 
 def valid_mask(gt: Tensor, min_depth: float = 0.1, max_depth: float = 80.0) -> Tensor:

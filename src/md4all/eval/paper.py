@@ -1,7 +1,7 @@
 """Paper-table reports: our numbers next to the paper's, as Markdown and LaTeX.
 
 :func:`table_values` reads each run's ``metrics.json`` for the rows of a table
-(:mod:`md4all.experiments`); :func:`markdown_report` and :func:`latex_report` lay the paper's
+(:mod:`md4all.eval.tables`); :func:`markdown_report` and :func:`latex_report` lay the paper's
 value, ours and the difference (ours - paper) side by side for every column. Values are in the
 paper's units: δ as percentages, errors as they are.
 """
@@ -12,14 +12,13 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from md4all.eval.metrics import protocol_key
+from md4all.eval.metrics import protocol_key, table_units
 from md4all.eval.results import CHECKPOINT_RECORD
-from md4all.experiments import PERCENT_METRICS, Row, Table, metrics_path
+from md4all.eval.tables import Row, Table, metrics_path
 
 # Decimals of each metric in the paper's tables.
 DECIMALS = {"abs_rel": 4, "sq_rel": 3, "rmse": 3, "rmse_log": 3, "a1": 2, "a2": 2, "a3": 2}
 MISSING = "–"
-PERCENT_SCALE = 100.0  # δ1..δ3 are fractions in metrics.json, percentages in the paper
 
 
 class MissingResultsError(FileNotFoundError):
@@ -47,8 +46,7 @@ def row_values(table: Table, row: Row, metrics: dict[str, float], path: Path) ->
                 why = f"no image of group {column.group!r} was evaluated"
             raise KeyError(f"row {row.name!r} (run {row.run.name}): {path} has no {key!r}: "
                            f"{why}")
-        scale = PERCENT_SCALE if column.metric in PERCENT_METRICS else 1.0
-        values.append(metrics[key] * scale)
+        values.append(table_units(column.metric, metrics[key]))
     return values
 
 

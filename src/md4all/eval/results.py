@@ -18,20 +18,19 @@ import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from md4all.data.conditions import EVAL_GROUPS
 from md4all.data.io import write_bytes_atomic
-from md4all.eval.metrics import MEDIAN_SUFFIX, METRIC_NAMES, MODES, cap_name
+from md4all.eval.metrics import (
+    MEDIAN_SUFFIX,
+    METRIC_LABELS,
+    METRIC_NAMES,
+    MODES,
+    PERCENT_METRICS,
+    cap_name,
+    table_units,
+)
 
-GROUP_ORDER = ("day-clear", "night", "day-rain", "night-rain", "all")
-PERCENT_METRICS = frozenset({"a1", "a2", "a3"})
-_HEADERS = {
-    "abs_rel": "AbsRel",
-    "sq_rel": "SqRel",
-    "rmse": "RMSE",
-    "rmse_log": "RMSElog",
-    "a1": "δ1 (%)",
-    "a2": "δ2 (%)",
-    "a3": "δ3 (%)",
-}
+GROUP_ORDER = tuple(EVAL_GROUPS)  # day-clear, night, day-rain, night-rain, all
 
 
 #: Beside ``metrics.json``: which checkpoint an evaluation read (path, ``eval.checkpoint``
@@ -56,7 +55,13 @@ def _lookup(metrics: Mapping[str, float], key: str) -> float:
 
 
 def _format(name: str, value: float) -> str:
-    return f"{100.0 * value:.1f}" if name in PERCENT_METRICS else f"{value:.3f}"
+    return f"{table_units(name, value):.{1 if name in PERCENT_METRICS else 3}f}"
+
+
+def _header(name: str) -> str:
+    """``AbsRel``, ..., ``δ1 (%)``; a name without a label as it is."""
+    label = METRIC_LABELS.get(name, name)
+    return f"{label} (%)" if name in PERCENT_METRICS else label
 
 
 def metrics_table(
@@ -84,7 +89,7 @@ def metrics_table(
     rows = list(groups) if groups is not None else groups_in(metrics)
     if not rows:
         raise ValueError(f"no evaluation group in metrics (keys: {sorted(metrics)})")
-    header = ["group", "count"] + [_HEADERS.get(n, n) + suffix for n in metric_names]
+    header = ["group", "count"] + [_header(n) + suffix for n in metric_names]
     lines = [
         "| " + " | ".join(header) + " |",
         "|" + "---|" + "---:|" * (len(header) - 1),
@@ -110,7 +115,7 @@ def comparison_table(
         metric_names: metrics shown per group (a1..a3 as percentages).
         suffix: ``""`` for metric depth, ``"_med"`` for median-scaled.
     """
-    header = ["method"] + [f"{g} {_HEADERS.get(n, n)}" for g in groups for n in metric_names]
+    header = ["method"] + [f"{g} {_header(n)}" for g in groups for n in metric_names]
     lines = ["| " + " | ".join(header) + " |", "|---|" + "---:|" * (len(header) - 1)]
     for name, metrics in runs.items():
         cells = [name]
@@ -243,7 +248,7 @@ def protocol_table(
         raise KeyError(f"no metrics at cap {cap_name(cap)} (caps present: {caps_in(metrics)})")
     blocks = {mode: select_block(metrics, mode, cap) for mode in modes}
     rows = list(groups) if groups is not None else groups_in(blocks[modes[0]])
-    header = ["group", "mode", "count"] + [_HEADERS.get(n, n) for n in metric_names]
+    header = ["group", "mode", "count"] + [_header(n) for n in metric_names]
     lines = ["| " + " | ".join(header) + " |", "|---|---|" + "---:|" * (len(header) - 2)]
     for group in rows:
         for mode in modes:
