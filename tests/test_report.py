@@ -194,8 +194,8 @@ class _Constant(torch.nn.Module):
         super().__init__()
         self.depth = depth
 
-    def predict_depth(self, image: torch.Tensor, conditions) -> torch.Tensor:
-        return torch.full((image.shape[0], 1, 4, 6), self.depth)
+    def predict_depth(self, batch: dict) -> torch.Tensor:
+        return torch.full((batch["image"][0].shape[0], 1, 4, 6), self.depth)
 
 
 def test_downsample_sparse_depth_keeps_the_nearest_point() -> None:
