@@ -5,8 +5,10 @@ from __future__ import annotations
 import re
 
 import pytest
+import torch
 
-from md4all.bench import count_flops, run
+from md4all.bench import count_flops, export_latency, latency_table, run, train_config
+from md4all.methods.build import build_module
 
 
 def test_bench_table_on_a_tiny_input() -> None:
@@ -104,3 +106,27 @@ def test_flop_counter_counts_a_transposed_conv_per_output_pixel() -> None:
     # a kernel that is no multiple of the stride keeps PyTorch's count
     w3 = torch.ones(3, 4, 3, 3)
     assert count_flops(lambda: F.conv_transpose2d(x, w3, stride=2)) == 2 * 2 * 35 * 9 * 3 * 4
+
+
+def test_export_latency_reports_both_side_by_side() -> None:
+    pytest.importorskip("onnxruntime")
+    cfg = train_config(["model/size@model=resnet18_synthetic"])
+    torch.manual_seed(0)
+    depth_net = build_module(cfg.model, cfg.method).depth_net
+    with torch.no_grad():  # non-trivial BatchNorm statistics, so folding them is exercised
+        for name, tensor in depth_net.state_dict().items():
+            if name.endswith("running_mean"):
+                tensor.normal_(0.0, 0.1)
+            elif name.endswith("running_var"):
+                tensor.uniform_(0.5, 1.5)
+    result = export_latency(depth_net, height=64, width=128, repeats=2, warmup=1,
+                            peak_gflops=100.0, formats=("onnx", "torchscript"))
+    for name in ("eager", "onnx", "torchscript"):
+        assert result[f"{name}_ms"] > 0 and result[f"{name}_of_peak"] > 0
+    for name in ("onnx", "torchscript"):
+        assert result[f"{name}_speedup"] > 0 and result[f"{name}_max_abs_error"] < 1e-3
+    assert result["peak_gflops"] == 100.0
+    # TorchScript runs the folded decoder (fewer FLOPs), ONNX the network as trained
+    assert 0 < result["torchscript_gflop"] < result["onnx_gflop"] <= result["eager_gflop"]
+    table = latency_table(result)
+    assert "| onnx |" in table and "| torchscript |" in table and "| eager |" in table

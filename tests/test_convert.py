@@ -30,7 +30,7 @@ from md4all.convert import (
     read_authors_checkpoint,
 )
 from md4all.convert import main as convert_main
-from md4all.export import ExportError, load_depth_net
+from md4all.deploy.model import ExportError, load_depth_net
 from md4all.methods.build import build_module, load_module, read_checkpoint
 from md4all.models.normalization import InputNormalizer
 

@@ -1,5 +1,4 @@
-"""md4all.export: ONNX, TorchScript and AOTInductor parity with PyTorch, metadata, CLI,
-latency helper."""
+"""md4all.deploy: ONNX, TorchScript and AOTInductor parity with PyTorch, metadata, CLI."""
 
 from __future__ import annotations
 
@@ -12,18 +11,9 @@ from hydra import compose, initialize_config_dir
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
-from md4all.export import (
-    SUFFIXES,
-    DeployedDepthNet,
-    ExportError,
-    TorchScriptRunner,
-    export,
-    export_latency,
-    latency_table,
-    load_depth_net,
-    load_exported,
-    main,
-)
+from md4all.deploy.export import SUFFIXES, export, main
+from md4all.deploy.model import DeployedDepthNet, ExportError, load_depth_net
+from md4all.deploy.runtime import TorchScriptRunner, load_exported
 from md4all.methods.build import build_module
 
 SIZE = (64, 128)
@@ -143,23 +133,8 @@ def test_export_entry_point_prints_the_parity(tmp_path: Path, checkpoint: Path,
 
 @pytest.mark.slow
 def test_module_entry_point_runs(tmp_path: Path, checkpoint: Path) -> None:
-    """``python -m md4all.export`` reaches :func:`main` (one subprocess)."""
-    done = run_module("md4all.export", str(checkpoint), "--format", "torchscript", "--out",
+    """``python -m md4all.deploy.export`` reaches :func:`main` (one subprocess)."""
+    done = run_module("md4all.deploy.export", str(checkpoint), "--format", "torchscript", "--out",
                       str(tmp_path / "depth.pt"), cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
     assert "max abs error vs PyTorch:" in done.stdout and (tmp_path / "depth.pt").is_file()
-
-
-def test_export_latency_reports_both_side_by_side(checkpoint: Path) -> None:
-    pytest.importorskip("onnxruntime")
-    result = export_latency(load_depth_net(checkpoint), height=64, width=128, repeats=2,
-                            warmup=1, peak_gflops=100.0, formats=("onnx", "torchscript"))
-    for name in ("eager", "onnx", "torchscript"):
-        assert result[f"{name}_ms"] > 0 and result[f"{name}_of_peak"] > 0
-    for name in ("onnx", "torchscript"):
-        assert result[f"{name}_speedup"] > 0 and result[f"{name}_max_abs_error"] < 1e-3
-    assert result["peak_gflops"] == 100.0
-    # TorchScript runs the folded decoder (fewer FLOPs), ONNX the network as trained
-    assert 0 < result["torchscript_gflop"] < result["onnx_gflop"] <= result["eager_gflop"]
-    table = latency_table(result)
-    assert "| onnx |" in table and "| torchscript |" in table and "| eager |" in table

@@ -13,7 +13,8 @@ from hydra import compose, initialize_config_dir
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
-from md4all.export import DeployedDepthNet, ExportError, export, load_depth_net
+from md4all.deploy.export import export
+from md4all.deploy.model import DeployedDepthNet, ExportError, load_depth_net
 from md4all.methods.build import build_module
 from md4all.predict import (
     OutputOptions,

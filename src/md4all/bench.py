@@ -8,7 +8,8 @@ achieved fraction of a large-matmul GFLOP/s peak measured in the same run, and s
 step and inference on a GPU instead: step time, samples/s, GPU utilisation and peak memory.
 ``--data-pipeline`` adds the samples/s of a dataset config's training DataLoader (reading,
 resizing, mixing, augmenting, collating with its workers), to compare with the step's: the
-model is never starved while the pipeline delivers more.
+model is never starved while the pipeline delivers more. On the CPU it also times the exported
+depth net next to eager PyTorch (:func:`export_latency`: ONNX Runtime, TorchScript, AOTInductor).
 
 Timings on shared machines are noisy, and the machine's matmul peak itself moves from minute to
 minute (on the 2-core development VM between ~180 and ~430 GFLOP/s). Every fraction is therefore
@@ -24,20 +25,27 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from pathlib import Path
+from typing import Any
 
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
+from torch import Tensor, nn
 from torch.utils.flop_counter import FlopCounterMode, conv_flop_count
 
 from md4all.cli import UserError, entry_point
 from md4all.config import conf_dir
 from md4all.data import keys
+from md4all.data.io import write_bytes_atomic
+from md4all.deploy.export import FORMATS, SUFFIXES, deployed_model, serialize
+from md4all.deploy.model import DeployedDepthNet, check_input_size, example_images
+from md4all.deploy.runtime import default_threads, load_exported, parity_error
 from md4all.methods.base import channels_last_batch
 from md4all.methods.build import build_module
 
@@ -395,12 +403,121 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
     return "\n".join(header + rows)
 
 
+def _exported_runner(model: DeployedDepthNet, fmt: str, size: tuple[int, int], folder: Path,
+                     threads: int) -> Callable[[Tensor], Tensor]:
+    info = model.info(size, source="export_latency", fmt=fmt)
+    path = write_bytes_atomic(folder / f"depth{SUFFIXES[fmt]}", serialize(model, fmt, size, info))
+    return load_exported(path, threads=threads)
+
+
+def export_latency(
+    depth_net: nn.Module,
+    *,
+    height: int = 320,
+    width: int = 576,
+    batch: int = 1,
+    formats: Sequence[str] = FORMATS,
+    repeats: int = 10,
+    warmup: int = 3,
+    threads: int | None = None,
+    condition: str = "day",
+    peak_gflops: float | None = None,
+) -> dict[str, Any]:
+    """Latency of eager PyTorch fp32 and of the exported models, measured side by side.
+
+    The calls are interleaved (eager, onnx, torchscript, aoti, eager, ...) and each is bracketed
+    by matmul peak samples (:func:`side_by_side`), so that load changes on a shared
+    machine hit every backend and the peak alike; times are medians over ``repeats``, fractions
+    the medians of each call's GFLOP/s over its bracketing peak. Eager is
+    ``depth_net(image, conditions)`` under ``torch.inference_mode`` (as :func:`run`).
+
+    Args:
+        depth_net: the network (any normalisation; daytime uses ``condition``).
+        height, width, batch: the input ``[batch,3,height,width]``.
+        formats: exported formats to time.
+        threads: intra-op threads of onnxruntime; default PyTorch's (``torch.get_num_threads``).
+        peak_gflops: a fixed matmul peak for the ``*_of_peak`` fractions (tests); default the
+            bracketing samples.
+
+    Returns:
+        ``{"eager_ms", "<fmt>_ms" (medians), "eager_best_ms", "<fmt>_best_ms" (fastest call),
+        "<fmt>_speedup" (eager / exported, medians), "<fmt>_best_speedup" (fastest calls),
+        "<fmt>_max_abs_error" (metres, against the network as trained), "eager_gflop",
+        "<fmt>_gflop" (the FLOPs each runs; lower where the decoder is folded), "peak_gflops"
+        (median sample), "eager_of_peak", "<fmt>_of_peak" (of its own FLOPs), "threads",
+        "size", "batch"}``.
+    """
+    size = check_input_size((height, width))
+    threads = threads or default_threads()
+    depth_net = depth_net.eval()
+    models = {fmt: deployed_model(depth_net, fmt, condition) for fmt in formats}
+    image = example_images(batch, size, seed=2)
+    conditions = [condition] * batch
+    reference = DeployedDepthNet(depth_net, condition, fold=False)
+    with torch.inference_mode():
+        flops = {"eager": count_flops(lambda: depth_net(image, conditions))}
+        flops.update({fmt: count_flops(lambda m=m: m(image)) for fmt, m in models.items()})
+    with tempfile.TemporaryDirectory(prefix="md4all-export-") as folder:
+        runners = {fmt: _exported_runner(m, fmt, size, Path(folder), threads)
+                   for fmt, m in models.items()}
+        result: dict[str, Any] = {"size": list(size), "batch": batch, "threads": threads}
+        for name, runner in runners.items():
+            result[f"{name}_max_abs_error"] = parity_error(reference, runner, image)
+
+        @torch.inference_mode()
+        def eager() -> None:
+            depth_net(image, conditions)
+
+        calls: dict[str, Callable[[], object]] = {"eager": eager}
+        calls.update({name: (lambda r=runner: r(image)) for name, runner in runners.items()})
+        timed = side_by_side(calls, repeats, warmup, PeakSampler())
+    peaks = [p for t in timed.values() for _, p in t["pairs"]]
+    result["peak_gflops"] = peak_gflops or statistics.median(peaks)
+    eager_s, eager_best = timed["eager"]["seconds"], timed["eager"]["best"]
+    for name, t in timed.items():
+        executed = flops[name]
+        result[f"{name}_gflop"] = executed / 1e9
+        result[f"{name}_ms"] = t["seconds"] * 1e3
+        result[f"{name}_best_ms"] = t["best"] * 1e3
+        result[f"{name}_of_peak"] = (executed / t["seconds"] / 1e9 / peak_gflops if peak_gflops
+                                     else fraction_of_peak(executed, t["pairs"]))
+        if name != "eager":
+            result[f"{name}_speedup"] = eager_s / t["seconds"]
+            result[f"{name}_best_speedup"] = eager_best / t["best"]
+    return result
+
+
+def latency_table(result: dict[str, Any]) -> str:
+    """Markdown rows of an :func:`export_latency` result (one row per backend)."""
+    height, width = result["size"]
+    lines = [
+        f"exported depth inference: {width}x{height}, batch {result['batch']}, fp32, "
+        f"{result['threads']} threads, median matmul peak {result['peak_gflops']:.0f} GFLOP/s; "
+        "GFLOP/s and of peak count the FLOPs each backend runs (fewer where the decoder's "
+        "upsampling is folded into its convolutions)",
+        "",
+        "| backend | median | fastest | vs eager (median / fastest) | GFLOP | GFLOP/s | of peak "
+        "| max abs error (m) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    names = ["eager"] + [k[: -len("_speedup")] for k in result
+                         if k.endswith("_speedup") and not k.endswith("_best_speedup")]
+    for name in names:
+        ms, best = result[f"{name}_ms"], result[f"{name}_best_ms"]
+        speed = "1.00x" if name == "eager" else (
+            f"{result[f'{name}_speedup']:.2f}x / {result[f'{name}_best_speedup']:.2f}x")
+        error = "-" if name == "eager" else f"{result[f'{name}_max_abs_error']:.2e}"
+        gflop = result[f"{name}_gflop"]
+        lines.append(f"| {name} | {ms:.1f} ms | {best:.1f} ms | {speed} | {gflop:.2f} | "
+                     f"{gflop / ms * 1e3:.1f} | {100 * result[f'{name}_of_peak']:.0f} % "
+                     f"| {error} |")
+    return "\n".join(lines)
+
+
 def exported_table(height: int, width: int, batch: int, repeats: int,
                    overrides: list[str]) -> str:
     """Latency of the exported depth net (ONNX Runtime, TorchScript, AOTInductor) next to eager
-    PyTorch, side by side (:func:`md4all.export.export_latency`)."""
-    from md4all.export import export_latency, latency_table
-
+    PyTorch, side by side (:func:`export_latency`)."""
     cfg = train_config(overrides)
     torch.manual_seed(0)
     module = build_module(cfg.model, cfg.method)

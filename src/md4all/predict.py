@@ -2,7 +2,7 @@
 
 ``MODEL`` is a training checkpoint (``.ckpt`` or run folder, also converted authors'
 checkpoints) or an exported model (``.onnx``, TorchScript ``.pt``, AOTInductor ``.pt2``; see
-``md4all.export``).
+``md4all.deploy.export``).
 ``INPUT`` is any mix of image files, folders (searched recursively for images and videos), glob
 patterns (``'frames/*.jpg'``, ``'**'`` recursive) and video files (read with OpenCV).
 
@@ -46,16 +46,15 @@ from md4all import runs
 from md4all.cli import entry_point
 from md4all.data.io import read_image, write_bytes_atomic
 from md4all.data.transforms import resize_image
-from md4all.export import (
+from md4all.deploy.model import (
     CONDITIONS,
     DEFAULT_SIZE,
-    EXPORTED_SUFFIXES,
     DeployedDepthNet,
     check_input_size,
     checkpoint_input_size,
     load_depth_net,
-    load_exported,
 )
+from md4all.deploy.runtime import EXPORTED_SUFFIXES, load_exported
 from md4all.viz.colormap import COLORMAPS, colorize_depth, colorize_disparity
 
 log = logging.getLogger(__name__)
