@@ -120,6 +120,17 @@ def test_refuses_to_overwrite(tmp_path: Path, checkpoint: Path) -> None:
     assert load_exported(out).info.input_size == SIZE
 
 
+def test_a_checkpoint_of_another_module_is_refused(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    import lightning as L
+
+    import md4all.methods.build as build
+
+    monkeypatch.setattr(build, "load_module", lambda path: L.LightningModule())
+    with pytest.raises(ExportError, match=r"gan.ckpt holds no md4all depth method"):
+        load_depth_net(tmp_path / "gan.ckpt")
+
+
 def test_export_entry_point_prints_the_parity(tmp_path: Path, checkpoint: Path,
                                               capsys: pytest.CaptureFixture) -> None:
     assert main([str(checkpoint), "--format", "torchscript", "--out", str(tmp_path / "depth.pt"),

@@ -175,7 +175,13 @@ def checkpoint_input_size(path: str | Path) -> tuple[int, int] | None:
 
 
 def load_depth_net(checkpoint: str | Path) -> nn.Module:
-    """The depth net of a training checkpoint (a .ckpt file or a run folder), in eval mode."""
+    """The depth net (``DepthMethod.depth_net``) of a training checkpoint (a .ckpt file or a run
+    folder), in eval mode.
+
+    Raises:
+        ExportError: an authors' checkpoint (convert it first), or no :class:`DepthMethod`.
+    """
+    from md4all.methods.base import DepthMethod
     from md4all.methods.build import load_module
 
     try:
@@ -186,11 +192,9 @@ def load_depth_net(checkpoint: str | Path) -> nn.Module:
                               "convert it first: python -m md4all.convert SRC.ckpt DST.ckpt"
                               ) from error
         raise
-    depth_net = getattr(module, "depth_net", None)
-    if not isinstance(depth_net, nn.Module) or not all(
-            hasattr(depth_net, a) for a in ("predict_depth", "normalizer", "max_depth")):
-        raise ExportError(f"{checkpoint} holds no md4all depth net ({type(module).__name__})")
-    return depth_net.eval()
+    if not isinstance(module, DepthMethod):
+        raise ExportError(f"{checkpoint} holds no md4all depth method ({type(module).__name__})")
+    return module.depth_net.eval()
 
 
 def example_images(batch: int, size: tuple[int, int], seed: int = 0) -> Tensor:
