@@ -130,3 +130,17 @@ def test_export_latency_reports_both_side_by_side() -> None:
     assert 0 < result["torchscript_gflop"] < result["onnx_gflop"] <= result["eager_gflop"]
     table = latency_table(result)
     assert "| onnx |" in table and "| torchscript |" in table and "| eager |" in table
+
+def test_kernels_table_times_both_paths() -> None:
+    from md4all.bench import kernels_table
+
+    table = kernels_table(16, 32, 1, repeats=1)
+    rows = [line.split("|") for line in table.splitlines()
+            if line.startswith("| ") and "ms" in line]
+    assert [row[1].strip() for row in rows] == ["photometric error (SSIM + L1)", "warp",
+                                                "SelfSupervisedLoss"]
+    for row in rows:
+        fast, reference = (float(cell.split()[0]) for cell in row[2:4])
+        assert fast > 0 and reference > 0
+        assert float(row[4].rstrip("x ")) == pytest.approx(reference / fast, rel=0.1, abs=0.02)
+        assert float(row[5].rstrip("x ")) > 0

@@ -10,6 +10,7 @@ step and inference on a GPU instead: step time, samples/s, GPU utilisation and p
 resizing, mixing, augmenting, collating with its workers), to compare with the step's: the
 model is never starved while the pipeline delivers more. On the CPU it also times the exported
 depth net next to eager PyTorch (:func:`export_latency`: ONNX Runtime, TorchScript, AOTInductor).
+``--kernels`` instead compares the loss's fast and reference kernels (:func:`kernels_table`).
 
 Timings on shared machines are noisy, and the machine's matmul peak itself moves from minute to
 minute (on the 2-core development VM between ~180 and ~430 GFLOP/s). Every fraction is therefore
@@ -20,6 +21,7 @@ GFLOP/s over the mean of the two peaks around it, and the table reports medians 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import shutil
 import statistics
@@ -46,8 +48,12 @@ from md4all.data.io import write_bytes_atomic
 from md4all.deploy.export import FORMATS, SUFFIXES, deployed_model, serialize
 from md4all.deploy.model import DeployedDepthNet, check_input_size, example_images
 from md4all.deploy.runtime import default_threads, load_exported, parity_error
+from md4all.geometry.warping import warp_image
+from md4all.losses.photometric import key_statistics, photometric_error
+from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.methods.base import channels_last_batch
 from md4all.methods.build import build_module
+from md4all.ops import KERNELS
 
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
@@ -545,8 +551,14 @@ def main(argv: list[str] | None = None) -> None:
                              "(default dataset=synthetic)")
     parser.add_argument("--no-exported", action="store_true",
                         help="skip the exported-model latency (needs the export extra)")
+    parser.add_argument("--kernels", action="store_true",
+                        help="only compare the loss's fast and reference kernels "
+                             "(method.loss.kernels), forward + backward")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
     args = parser.parse_args(argv)
+    if args.kernels:
+        print(kernels_table(args.height, args.width, args.batch, args.repeats))
+        return
     layouts = tuple(args.layout) if args.layout else LAYOUTS
     if args.device != "cpu":
         print(accelerator_table(args.device, args.precision, args.height, args.width, args.batch,
@@ -561,6 +573,54 @@ def main(argv: list[str] | None = None) -> None:
     if args.data_pipeline is not None:
         rate, what = data_pipeline_samples_per_second(args.data_pipeline or ["dataset=synthetic"])
         print(f"\ndata pipeline ({what}): {rate:.1f} samples/s")
+
+
+def kernels_table(height: int, width: int, batch: int, repeats: int) -> str:
+    """The loss's two kernel paths (``kernels`` of :class:`SelfSupervisedLoss`) side by side,
+    forward + backward each: the photometric error of one image against a key, one warp, and the
+    whole loss (4 decoder scales, 2 reference frames, automasking) at ``height x width``;
+    returns a Markdown table: median times, their ratio reference / fast, and the ratio of
+    each path's fastest call (the steadier one on a busy machine)."""
+    torch.manual_seed(0)
+    data = synthetic_batch(batch, height, width)
+    frames, K, inv_K = data[keys.IMAGE], data[keys.K], data[keys.INV_K]
+    poses = {fid: pose.clone().requires_grad_() for fid, pose in data[keys.POSE_GT].items()}
+    disps = [(0.05 + 0.1 * torch.rand(batch, 1, height // 2**s, width // 2**s)).requires_grad_()
+             for s in range(4)]
+    pred = frames[-1].clone().requires_grad_()
+    depth = (1 / disps[0]).detach().requires_grad_()
+    key = frames[0]
+    stats = key_statistics(key)
+    losses = {kernels: SelfSupervisedLoss(kernels=kernels) for kernels in KERNELS}
+
+    def photometric(kernels: str) -> None:
+        target = stats if kernels == "fast" else key
+        photometric_error(pred, target, kernels=kernels).sum().backward()
+
+    def warp(kernels: str) -> None:
+        warp_image(frames[-1], depth, poses[-1], K, inv_K, kernels=kernels).sum().backward()
+
+    def loss(kernels: str) -> None:
+        losses[kernels](frames, disps, poses, K, inv_K, data[keys.POSE_GT])["loss"].backward()
+
+    rows, sampler = [], PeakSampler(n=64, tries=1)  # a token one: no fractions of the peak here
+    for name, fn in (("photometric error (SSIM + L1)", photometric), ("warp", warp),
+                     ("SelfSupervisedLoss", loss)):
+        timed = side_by_side({kernels: functools.partial(fn, kernels) for kernels in KERNELS},
+                             repeats, sampler=sampler)
+        fast, reference = timed["fast"]["seconds"], timed["reference"]["seconds"]
+        best = timed["reference"]["best"] / timed["fast"]["best"]
+        rows.append(f"| {name} | {fast * 1e3:.1f} ms | {reference * 1e3:.1f} ms | "
+                    f"{reference / fast:.2f}x | {best:.2f}x |")
+    header = [
+        f"md4all.bench --kernels: {width}x{height}, batch {batch}, fp32, "
+        f"{torch.get_num_threads()} threads; forward + backward, medians of {repeats} calls "
+        "taken round-robin",
+        "",
+        "| what | fast | reference | reference / fast | of the fastest calls |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    return "\n".join(header + rows)
 
 
 if __name__ == "__main__":

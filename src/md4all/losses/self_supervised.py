@@ -54,7 +54,8 @@ class SelfSupervisedLoss(nn.Module):
         padding_mode: ``grid_sample`` padding of the warp.
         compiled: run the photometric error's element-wise stages, the warps' sampling grids
             and the smoothness as ``torch.compile``-d kernels (set by ``run.compile=true``).
-            Same values up to float rounding. Fast kernels only.
+            Same values up to float rounding. With ``kernels="reference"`` only the smoothness
+            is compiled.
         kernels: ``"fast"`` (the hand-fused SSIM and warp kernels, the default: measured
             faster, README "Benchmark") or ``"reference"`` (their kornia composition, plain
             autograd); same values up to float rounding (:data:`md4all.ops.KERNELS`).
