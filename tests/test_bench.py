@@ -7,12 +7,13 @@ import re
 import pytest
 import torch
 
-from md4all.bench import count_flops, export_latency, latency_table, run, train_config
+from md4all.bench import export_latency, latency_table, run, train_config
+from md4all.timing import count_flops
 from md4all.methods.build import build_module
 
 
 def test_bench_table_on_a_tiny_input() -> None:
-    table = run(64, 128, 1, repeats=1, overrides=["model=small"],
+    table = run(64, 128, 1, repeats=1, overrides=["model/size@model=resnet18_synthetic"],
                 layouts=("NCHW", "channels_last"))
     rows = [line for line in table.splitlines() if line.startswith("| training step") or
             line.startswith("| depth inference")]
@@ -36,8 +37,8 @@ def test_data_pipeline_rate(tiny_world) -> None:  # type: ignore[no-untyped-def]
 
     rate, what = data_pipeline_samples_per_second(
         ["dataset=synthetic", "dataset.world.preset=tiny",
-         f"paths.data_dir={tiny_world.parents[1]}", "dataset.datamodule.num_workers=0",
-         "dataset.datamodule.batch_size=2"], batches=3)
+         f"paths.data_dir={tiny_world.parents[1]}", "data.num_workers=0",
+         "data.batch_size=2"], batches=3)
     assert rate > 0 and "synthetic" in what and "batch 2" in what
 
 
@@ -45,7 +46,7 @@ def test_accelerator_table_runs_bf16_mixed_on_the_cpu() -> None:
     from md4all.bench import accelerator_table
 
     table = accelerator_table("cpu", "bf16-mixed", 64, 128, 2, repeats=1,
-                              overrides=["model=small"])
+                              overrides=["model/size@model=resnet18_synthetic"])
     rows = [line.split("|") for line in table.splitlines() if line.startswith("| training step")
             or line.startswith("| depth inference")]
     assert len(rows) == 2 and "bf16-mixed" in table
@@ -88,7 +89,7 @@ def test_accelerator_table_on_a_gpu() -> None:
     if not torch.cuda.is_available():
         pytest.skip("needs a CUDA device")
     table = accelerator_table("cuda", "bf16-mixed", 64, 128, 2, repeats=3,
-                              overrides=["model=small"])
+                              overrides=["model/size@model=resnet18_synthetic"])
     assert "GiB" in table and "training step" in table
 
 
@@ -130,6 +131,7 @@ def test_export_latency_reports_both_side_by_side() -> None:
     assert 0 < result["torchscript_gflop"] < result["onnx_gflop"] <= result["eager_gflop"]
     table = latency_table(result)
     assert "| onnx |" in table and "| torchscript |" in table and "| eager |" in table
+
 
 def test_kernels_table_times_both_paths() -> None:
     from md4all.bench import kernels_table

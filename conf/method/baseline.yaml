@@ -15,6 +15,7 @@ loss:
   smoothness_scale_weighting: true
   upsample_mode: nearest
   padding_mode: zeros
+  kernels: fast         # fast: the hand-fused kernels (measured faster, README Benchmark); reference: the Kornia composition
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

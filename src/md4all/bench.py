@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import math
 import shutil
 import statistics
 import subprocess
@@ -39,7 +38,6 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
 from torch import Tensor, nn
-from torch.utils.flop_counter import FlopCounterMode, conv_flop_count
 
 from md4all.cli import UserError, entry_point
 from md4all.config import conf_dir
@@ -54,94 +52,7 @@ from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.methods.base import channels_last_batch
 from md4all.methods.build import build_module
 from md4all.ops import KERNELS
-
-
-def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
-    """Median wall time of ``fn`` over ``repeats`` runs after ``warmup`` runs."""
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
-
-
-class PeakSampler:
-    """Samples the matmul peak between timed calls: ``sample()`` -> GFLOP/s of the fastest of
-    ``tries`` ``n x n`` fp32 matmuls (a short burst, so it sees the machine's current state)."""
-
-    def __init__(self, n: int = 2048, tries: int = 2) -> None:
-        self.a, self.b = torch.randn(n, n), torch.randn(n, n)
-        self.flop, self.tries = 2 * n**3, tries
-        self.out = torch.empty(n, n)
-        torch.mm(self.a, self.b, out=self.out)  # warm-up
-
-    def sample(self) -> float:
-        best = float("inf")
-        for _ in range(self.tries):
-            start = time.perf_counter()
-            torch.mm(self.a, self.b, out=self.out)
-            best = min(best, time.perf_counter() - start)
-        return self.flop / best / 1e9
-
-
-def side_by_side(calls: dict[str, Callable[[], object]], repeats: int, warmup: int = 2,
-                 sampler: PeakSampler | None = None) -> dict[str, dict[str, float]]:
-    """Time ``calls`` round-robin, each call bracketed by matmul peak samples.
-
-    Returns per name ``{"seconds": median, "best": fastest, "peak": median bracketing peak
-    (GFLOP/s), "pairs": per call (seconds, mean of the peaks before and after it)}``; pass the
-    pairs to :func:`fraction_of_peak`.
-    """
-    sampler = sampler or PeakSampler()
-    for _ in range(warmup):
-        for fn in calls.values():
-            fn()
-    pairs: dict[str, list[tuple[float, float]]] = {name: [] for name in calls}
-    before = sampler.sample()
-    for _ in range(repeats):
-        for name, fn in calls.items():
-            start = time.perf_counter()
-            fn()
-            seconds = time.perf_counter() - start
-            after = sampler.sample()
-            pairs[name].append((seconds, (before + after) / 2))
-            before = after
-    return {name: {"seconds": statistics.median(t for t, _ in samples),
-                   "best": min(t for t, _ in samples),
-                   "peak": statistics.median(p for _, p in samples),
-                   "pairs": samples}
-            for name, samples in pairs.items()}
-
-
-def fraction_of_peak(flops: float, pairs: list[tuple[float, float]]) -> float:
-    """Median over calls of (``flops`` / call seconds) / bracketing peak GFLOP/s."""
-    return statistics.median(flops / seconds / 1e9 / peak for seconds, peak in pairs)
-
-
-def _convolution_flops(x_shape: list[int], w_shape: list[int], bias: object, stride: list[int],
-                       padding: list[int], dilation: list[int], transposed: bool, *args: object,
-                       out_shape: list[int] | None = None, **kwargs: object) -> int:
-    """PyTorch's count, except for a transposed convolution whose kernel is a multiple of its
-    stride: there each output pixel takes ``kernel / stride`` taps per axis, and taps that land
-    in the cropped padding are not counted (PyTorch counts every input pixel's whole kernel)."""
-    kernel = w_shape[2:]
-    if not transposed or out_shape is None or any(k % s for k, s in zip(kernel, stride, strict=True)):
-        return conv_flop_count(x_shape, w_shape, out_shape, transposed=transposed)
-    taps = math.prod(k // s for k, s in zip(kernel, stride, strict=True))
-    # weight [C_in, C_out/groups, k, k]: each output channel reads C_in/groups inputs
-    return 2 * out_shape[0] * math.prod(out_shape[2:]) * taps * w_shape[0] * w_shape[1]
-
-
-def count_flops(fn: Callable[[], object]) -> int:
-    """FLOPs of one call of ``fn`` (convolutions, matmuls and their backward passes)."""
-    counter = FlopCounterMode(display=False, custom_mapping={
-        torch.ops.aten.convolution: _convolution_flops})
-    with counter:
-        fn()
-    return counter.get_total_flops()
+from md4all.timing import PeakSampler, count_flops, fraction_of_peak, median_seconds, side_by_side
 
 
 def train_config(overrides: list[str], dataset: str | None = "nuscenes") -> DictConfig:
@@ -161,7 +72,7 @@ def data_pipeline_samples_per_second(overrides: list[str], batches: int = 20) ->
     from hydra.utils import instantiate
 
     cfg = train_config(overrides, dataset=None)
-    datamodule = instantiate(cfg.dataset.datamodule)
+    datamodule = instantiate(cfg.data)
     datamodule.prepare_data()
     loader = datamodule.train_dataloader()
     iterator = iter(loader)
@@ -211,7 +122,7 @@ def _optimizer(module: torch.nn.Module) -> torch.optim.Optimizer:
 def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout: str,
           compile_module: bool = False) -> list[str]:
     """Training-step and inference rows of one memory layout (``compile_module``: after the
-    FLOPs are counted, :meth:`compile_for_training`, as ``trainer.compile=true``; the first
+    FLOPs are counted, :meth:`compile_for_training`, as ``run.compile=true``; the first
     calls, which compile, are warm-up)."""
     optimizer = _optimizer(module)
 
@@ -381,9 +292,9 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
         layouts: tuple[str, ...] = LAYOUTS) -> str:
     """Measure every row for each memory layout, side by side; returns a Markdown table.
 
-    ``channels_last`` is what ``trainer.channels_last=true`` trains with (the networks and the
+    ``channels_last`` is what ``run.channels_last=true`` trains with (the networks and the
     image batches converted, :func:`md4all.methods.base.channels_last_batch`);
-    ``channels_last+compile`` adds ``trainer.compile=true`` (compiles for ~1 min on 2 cores the
+    ``channels_last+compile`` adds ``run.compile=true`` (compiles for ~1 min on 2 cores the
     first time; Inductor caches it).
     """
     cfg = train_config(overrides)
@@ -554,7 +465,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--kernels", action="store_true",
                         help="only compare the loss's fast and reference kernels "
                              "(method.loss.kernels), forward + backward")
-    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model=small")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. model/size@model=resnet18_synthetic (the small nets)")
     args = parser.parse_args(argv)
     if args.kernels:
         print(kernels_table(args.height, args.width, args.batch, args.repeats))

@@ -52,6 +52,8 @@ def set_teacher(cfg: Any) -> None:
 #:   method.teacher (sweep.teacher) -> the top-level teacher (method.teacher: ${teacher})
 #:   method.sample_images_per_condition -> callbacks.samples.images_per_condition (a callback)
 MOVED = {("module", "sample_images_per_condition"): ("samples", "images_per_condition")}
+#: New keys that state a default the module already had: (path, value) -> methods that get it.
+ADDED = {(("module", "loss", "kernels"), "fast"): ("SelfSupervised",)}
 #: Removed keys (they reached a module that never used them, so that presets composed):
 REMOVED = {
     # Supervised on the synthetic world: the self-supervised methods' StepLR / pose ordering.
@@ -102,6 +104,12 @@ def without_removed(values: dict[str, Any]) -> dict[str, Any]:
         if key in values.get(group, {}):
             values.setdefault(new_group, {})[new_key] = values[group].pop(key)
     target = values.get("module", {}).get("_target_", "")
+    for (path, value), classes in ADDED.items():
+        if any(target.endswith("." + cls) for cls in classes):
+            node = values
+            for key in path[:-1]:
+                node = node.setdefault(key, {})
+            node[path[-1]] = value
     for path, cls in REMOVED.items():
         if not target.endswith("." + cls):
             continue

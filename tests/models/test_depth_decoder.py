@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from md4all.bench import count_flops
+from md4all.timing import count_flops
 from md4all.models.depth_decoder import (
     Conv3x3,
     ConvBlock,
