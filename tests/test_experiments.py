@@ -36,7 +36,7 @@ def _compose(name: str, overrides: list[str]):
 @pytest.mark.parametrize("run", sorted(REGISTRY))
 def test_run_config_composes(run: str) -> None:
     spec = REGISTRY[run]
-    teacher = [f"method.teacher=/tmp/{spec.teacher}"] if spec.teacher else []
+    teacher = [f"teacher=/tmp/{spec.teacher}"] if spec.teacher else []
     cfg = _compose("train", [f"dataset={spec.dataset}", *spec.train, *teacher])
     assert cfg.dataset.name == spec.dataset
     assert ("teacher" in cfg.method.keys()) == (spec.teacher is not None)
@@ -78,7 +78,7 @@ def test_plan_orders_teachers_first_and_shares_evaluations(tmp_path: Path) -> No
     assert evals == sorted(set(evals), key=evals.index)  # one evaluation per folder
     assert tmp_path / "robotcar/DD/eval/test-no-daytime-norm" in evals
     dd = next(s for s in steps if s.kind == "train" and s.run.name == "robotcar/DD")
-    assert f"method.teacher={train_dir(tmp_path, 'robotcar/baseline')}" in dd.overrides
+    assert f"teacher={train_dir(tmp_path, 'robotcar/baseline')}" in dd.overrides
     assert dd.command().startswith("python -m md4all.train dataset=robotcar ablation=robotcar_DD")
     # a GAN row needs the baseline of another table: it is planned as its teacher
     gan = plan(TABLES["table3"], tmp_path, registry=REGISTRY, only=["robotcar/gan_forkgan"])

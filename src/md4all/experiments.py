@@ -19,6 +19,7 @@ the tiny synthetic world with a tiny evaluation. Then ``python -m md4all.report 
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import json
 import logging
@@ -55,19 +56,19 @@ MARKER = ".md4all-experiment.json"
 SMOKE_COMMON = (
     "dataset=synthetic",
     "dataset.world.preset=tiny",
-    "dataset.datamodule.num_workers=0",
+    "data.num_workers=0",
     "trainer.enable_progress_bar=false",
     "++trainer.enable_model_summary=false",
 )
 SMOKE_TRAIN = (
     *SMOKE_COMMON,
-    "dataset.datamodule.batch_size=2",
+    "data.batch_size=2",
     "trainer.max_steps=2",
     "trainer.val_check_interval=2",
     "++trainer.limit_val_batches=1",
     "mixing.on_missing=skip",   # translations the tiny world lacks (e.g. night-cyclegan)
 )
-SMOKE_EVAL = (*SMOKE_COMMON, "dataset.datamodule.eval_batch_size=4")  # every condition
+SMOKE_EVAL = (*SMOKE_COMMON, "data.eval_batch_size=4")  # every condition
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,9 @@ def plan(table: Table, root: Path, *, smoke: bool = False, extra: Sequence[str] 
         table: the table.
         root: experiments root (the folder layout of the module docstring).
         smoke: 2 training steps on the tiny synthetic world and a tiny evaluation.
-        extra: Hydra overrides added to every step (e.g. ``model.encoder.weights=...``);
+        extra: Hydra overrides added to every step whose config has the key (e.g.
+            ``weights.resnet18=...`` reaches the trainings only: evaluations rebuild the
+            networks from the checkpoint and have no ``weights``);
             recorded in the step markers but not part of a run's identity, so finished steps
             are not redone when only they change.
         registry: run definitions (default: those of every table file, with ``table`` in place
@@ -138,7 +141,7 @@ def plan(table: Table, root: Path, *, smoke: bool = False, extra: Sequence[str] 
         identity = (f"dataset={spec.dataset}", *spec.train)
         overrides = list(identity)
         if spec.teacher is not None:
-            overrides.append(f"method.teacher={train_dir(root, spec.teacher)}")
+            overrides.append(f"teacher={train_dir(root, spec.teacher)}")
         if smoke:
             overrides = [o for o in overrides if not o.startswith("dataset=")] + list(SMOKE_TRAIN)
         steps.append(Step("train", spec, train_dir(root, spec.name),
@@ -155,8 +158,27 @@ def plan(table: Table, root: Path, *, smoke: bool = False, extra: Sequence[str] 
         overrides = [*identity, f"checkpoint={train_dir(root, row.run.name)}"]
         if smoke:
             overrides = [o for o in overrides if not o.startswith("dataset=")] + list(SMOKE_EVAL)
-        steps.append(Step("evaluate", row.run, folder, (*overrides, *extra), identity))
+        steps.append(Step("evaluate", row.run, folder,
+                          (*overrides, *(o for o in extra if _has_key("evaluate", o))), identity))
     return steps
+
+
+@functools.cache
+def _top_keys(config_name: str) -> frozenset[str]:
+    """The top-level keys of a primary config (its groups and its own keys)."""
+    from hydra import compose, initialize_config_dir
+
+    from md4all.config import conf_dir
+
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose(config_name, overrides=["paths.root_dir=/"], return_hydra_config=True)
+    return frozenset(cfg.keys())
+
+
+def _has_key(config_name: str, override: str) -> bool:
+    """Whether ``override`` (``key=value``, ``+key=``, ``group=choice``) names a key of the config."""
+    root = override.lstrip("+~").split("=", 1)[0].split(".", 1)[0].split("/", 1)[0]
+    return root in _top_keys(config_name)
 
 
 def compose_step(step: Step) -> Any:

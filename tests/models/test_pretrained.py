@@ -68,7 +68,7 @@ def test_every_table_row_gets_the_file_of_its_encoder_family(tmp_path: Path) -> 
     expected = {"resnet18": "/w/resnet18.pth", "efficientnet_b5_ap": "/w/b5.pth"}
     seen = set()
     for spec in run_registry(load_tables().values()).values():
-        teacher = [f"method.teacher={tmp_path}"] if spec.teacher else []
+        teacher = [f"teacher={tmp_path}"] if spec.teacher else []
         model = _compose(f"dataset={spec.dataset}", *spec.train, *teacher, *args).model
         for net in ("depth_net", "pose_net"):
             if net in model:
@@ -160,7 +160,10 @@ def test_table1_smoke_runs_every_row_with_both_family_files(family_files, tiny_w
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     report = (tmp_path / "smoke" / "table1" / "table1.md").read_text()
     assert "(missing)" not in report
-    assert result.stdout.count(args) >= 2 * len([r for r in load_tables()["table1"].our_rows])
+    # every training gets the files; the evaluations (networks from the checkpoint) do not
+    assert result.stdout.count(args) >= len(load_tables()["table1"].our_rows)
+    assert all(args not in line for line in result.stdout.splitlines()
+               if "md4all.evaluate " in line)
     # and a swapped pair of files stops the first row before any work, naming the key and file
     swapped = (f"weights.resnet18={family_files['efficientnet_b5_ap']} "
                f"weights.efficientnet_b5_ap={family_files['resnet18']}")
