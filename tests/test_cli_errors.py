@@ -235,7 +235,7 @@ def test_an_instantiation_error_is_a_user_error_only_through_its_cause(tmp_path:
     ours = _from(lambda: instantiate({"_target_": "md4all.checkpoint_io.validate_checkpoint",
                                       "path": str(missing), "key": "method.teacher"}))
     message = user_error_message(ours)
-    assert message is not None and f"method.teacher={missing}: no such checkpoint" in message
+    assert message is not None and f"teacher={missing}: no such checkpoint" in message
     theirs = _from(lambda: instantiate({"_target_": "json.loads", "s": "{"}))
     assert user_error_message(theirs) is None
 

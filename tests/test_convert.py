@@ -34,8 +34,8 @@ from md4all.deploy.model import ExportError, load_depth_net
 from md4all.methods.build import build_module, load_module, read_checkpoint
 from md4all.models.normalization import InputNormalizer
 
-FAST = ["dataset.world.preset=tiny", "dataset.datamodule.num_workers=0",
-        "dataset.datamodule.batch_size=2", "trainer.enable_progress_bar=false"]
+FAST = ["dataset.world.preset=tiny", "data.num_workers=0",
+        "data.batch_size=2", "trainer.enable_progress_bar=false"]
 DAY, NIGHT = (0.4066, 0.2178), (0.1089, 0.1105)
 
 
@@ -315,7 +315,7 @@ def test_converted_metrics_equal_native_metrics(converted_dd: Path, source: torc
 
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("train", overrides=["dataset=nuscenes", "weights=none", "method=dd",
-                                          "method.teacher=null",
+                                          "teacher=null",
                                           "paths.root_dir=.", "paths.run_dir=."])
     cfg.model.normalizer.day_stats = list(DAY)
     cfg.model.normalizer.night_stats = list(NIGHT)

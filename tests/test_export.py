@@ -20,7 +20,7 @@ SIZE = (64, 128)
 
 
 def _checkpoint(path: Path, mode: str = "dataset", seed: int = 0) -> Path:
-    """A small random md4all checkpoint (model=small, normalisation ``mode``) trained at 64x128."""
+    """A small random md4all checkpoint (synthetic ResNet, normalisation ``mode``) at 64x128."""
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         cfg = compose("train", overrides=["dataset=synthetic", f"model.normalizer.mode={mode}",
                                           "paths.root_dir=.", "paths.run_dir=."])

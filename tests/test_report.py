@@ -249,6 +249,6 @@ def test_figures_cli(tiny_world: Path, tmp_path: Path, monkeypatch: pytest.Monke
     assert main(["figures", f"a={checkpoint}", f"b={checkpoint}", "--out", str(out),
                  "--per-condition", "1", "--override", "dataset.world.preset=tiny",
                  "--override", f"paths.data_dir={tiny_world.parents[1]}",
-                 "--override", "dataset.datamodule.num_workers=0"]) == 0
+                 "--override", "data.num_workers=0"]) == 0
     image = cv2.imread(str(out))
     assert image.shape[1] > 4 * 128 and image.shape[0] > 4 * 64  # 4 columns, 4 conditions

@@ -230,7 +230,7 @@ def epoch_line(dataset: str, train: SplitState, datamodule: Any, cfg: DictConfig
     sampler = EpochSampler(items, seed=0, drop_last=True, batch_size=batch)
     steps = math.ceil(len(sampler) / batch)
     line = (f"One epoch = {_n(train.items)} train key frames x {repeat} "
-            f"(`dataset.datamodule.repeat`, the authors' TRAINING.REPEAT) = {_n(items)} items; "
+            f"(`data.repeat`, the authors' TRAINING.REPEAT) = {_n(items)} items; "
             f"batch {batch} -> {_n(steps)} steps on one device (the last partial batch is "
             f"dropped)")
     if dataset in PAPER_EPOCH:
@@ -313,11 +313,11 @@ def check_checkpoints(cfg: DictConfig, issues: Issues) -> list[str]:
     rows = []
     if "teacher" in cfg.method.keys():  # `in` is False for a missing (???) value
         if OmegaConf.is_missing(cfg.method, "teacher") or cfg.method.teacher is None:
-            status = "**not set**: set method.teacher=<baseline run folder or .ckpt>"
+            status = "**not set**: set teacher=<baseline run folder or .ckpt>"
             issues.add("method.teacher is not set (this method distils a baseline)", True)
         else:
             status = _loads(teacher, "teacher", issues)
-        rows.append(("teacher", f"`method.teacher={OmegaConf.select(cfg, 'method.teacher')}`",
+        rows.append(("teacher", f"`teacher={OmegaConf.select(cfg, 'method.teacher')}`",
                      status))
     families = OmegaConf.to_container(cfg.weights, resolve=True) if "weights" in cfg else {}
     used = OmegaConf.select(cfg, "model.encoder.weights")
