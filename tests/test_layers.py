@@ -334,25 +334,16 @@ def test_unknown_md4all_import_is_an_error(tmp_path: Path) -> None:
 # The package as it is
 # ------------------------------------------------------------------------------------------
 
-# Issue 15 is fixing the offenders in parallel; the coordinator removes this mark at the end.
-issue15_in_progress = pytest.mark.xfail(
-    strict=False, reason="issue 15 in progress: known cycles, upward arrows and long files"
-)
-
-
-@issue15_in_progress
 def test_no_import_cycle() -> None:
     found = cycles(import_graph(SRC))
     assert not found, "import cycles:\n" + "\n".join(" -> ".join(c) for c in found)
 
 
-@issue15_in_progress
 def test_imports_run_down_the_layers() -> None:
     offences = layering_offences(import_graph(SRC), find_modules(SRC))
     assert not offences, f"{len(offences)} arrows against the layering:\n" + "\n".join(offences)
 
 
-@issue15_in_progress
 def test_no_source_file_over_600_lines() -> None:
     offenders = long_files(SRC)
     assert not offenders, f"files over {MAX_LINES} lines:\n" + "\n".join(offenders)

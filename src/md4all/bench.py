@@ -42,11 +42,11 @@ from torch import Tensor, nn
 from md4all.cli import UserError, entry_point
 from md4all.config import conf_dir
 from md4all.data import keys
-from md4all.data.io import write_bytes_atomic
 from md4all.deploy.export import FORMATS, SUFFIXES, deployed_model, serialize
 from md4all.deploy.model import DeployedDepthNet, check_input_size, example_images
 from md4all.deploy.runtime import default_threads, load_exported, parity_error
 from md4all.geometry.warping import warp_image
+from md4all.io import write_bytes_atomic
 from md4all.losses.photometric import key_statistics, photometric_error
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.methods.base import channels_last_batch

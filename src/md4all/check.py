@@ -50,8 +50,8 @@ from md4all.check_report import (
     reader_args,
     robotcar_layout,
 )
-from md4all.data.io import read_image
 from md4all.data.mixing import translated_path
+from md4all.io import read_image
 
 MIN_FREE_GB = 10.0  # warn when the outputs folder's disk has less free space
 MISSING = "file does not exist"

@@ -44,7 +44,7 @@ import torch
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from md4all.cli import entry_point
-from md4all.data.io import write_bytes_atomic
+from md4all.io import write_bytes_atomic
 from md4all.models.weights import load_matching
 
 log = logging.getLogger(__name__)

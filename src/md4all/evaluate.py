@@ -26,11 +26,11 @@ from md4all.checkpoint_io import validate_checkpoint
 from md4all.cli import hydra_entry_point
 from md4all.data import keys
 from md4all.data.conditions import EVAL_GROUPS, groups_of
-from md4all.data.io import write_bytes_atomic
 from md4all.eval.evaluator import ProtocolEvaluator
 from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
 from md4all.eval.results import CHECKPOINT_RECORD, headline_keys, protocol_table, write_metrics
+from md4all.io import write_bytes_atomic
 from md4all.methods.build import CHECKPOINT_CHOICES, load_module, resolve_checkpoint
 from md4all.runs import claim_run_dir, is_launched_rank
 

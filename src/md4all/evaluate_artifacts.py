@@ -16,13 +16,13 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig
 
 from md4all.cli import hydra_entry_point
-from md4all.data.io import write_bytes_atomic
 from md4all.eval.artifacts import (
     RESULTS_FILE,
     artifact_report,
     evaluate_artifacts,
     module_predictor,
 )
+from md4all.io import write_bytes_atomic
 from md4all.methods.build import load_module
 from md4all.runs import claim_run_dir, resolve_device
 

@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Any
 
 from md4all.cli import entry_point
-from md4all.data.io import write_bytes_atomic
 from md4all.eval.tables import (
     EVAL_CAPS,
     RunSpec,
@@ -47,6 +46,7 @@ from md4all.eval.tables import (
     run_registry,
     train_dir,
 )
+from md4all.io import write_bytes_atomic
 
 log = logging.getLogger(__name__)
 

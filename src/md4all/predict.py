@@ -44,7 +44,6 @@ from tqdm import tqdm
 
 from md4all import runs
 from md4all.cli import entry_point
-from md4all.data.io import read_image, write_bytes_atomic
 from md4all.data.transforms import resize_image
 from md4all.deploy.model import (
     CONDITIONS,
@@ -55,6 +54,7 @@ from md4all.deploy.model import (
     load_depth_net,
 )
 from md4all.deploy.runtime import EXPORTED_SUFFIXES, load_exported
+from md4all.io import read_image, write_bytes_atomic
 from md4all.viz.colormap import COLORMAPS, colorize_depth, colorize_disparity
 
 log = logging.getLogger(__name__)

@@ -24,8 +24,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from md4all.cli import UserError, entry_point
-from md4all.data.io import write_bytes_atomic
 from md4all.eval.results import comparison_table, select_block
+from md4all.io import write_bytes_atomic
 
 COMMANDS = ("compare", "table", "figures")
 

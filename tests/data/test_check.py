@@ -14,9 +14,9 @@ import torch
 from fixtures.nuscenes import SceneSpec, make_tiny_nuscenes
 from fixtures.robotcar import make_tiny_robotcar
 from md4all.data.__main__ import main
-from md4all.data.io import write_image_atomic
 from md4all.data.robotcar.formats import DAY_SCENE, NIGHT_SCENE
 from md4all.data.robotcar.prepare import depth_dir, filter_path, prepare, rgb_relpath
+from md4all.io import write_image_atomic
 
 H, W = 64, 128  # network size (multiples of 32); translations are stored at it
 SAMPLES = 4  # key frames per fixture scene

@@ -13,10 +13,10 @@ import torch
 from fixtures.nuscenes import make_tiny_nuscenes
 from md4all.data import keys
 from md4all.data.augment import HeavyNoise, RandomErasing
-from md4all.data.io import ImageReadError, write_image_atomic
 from md4all.data.mixing import ConditionMixer, translated_label
 from md4all.data.nuscenes import NuScenesDepth
 from md4all.data.transforms import SampleTransform
+from md4all.io import ImageReadError, write_image_atomic
 
 H, W = 64, 128
 

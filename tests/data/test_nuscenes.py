@@ -18,9 +18,9 @@ import pytest
 from fixtures.nuscenes import SceneSpec, make_tiny_nuscenes
 from md4all.data import keys, nuscenes_index
 from md4all.data.conditions import FRAME_CONDITIONS
-from md4all.data.io import ImageReadError, PointCloudReadError
 from md4all.data.nuscenes import NuScenesDepth, lidar_depth_map
 from md4all.data.nuscenes_index import DatasetLayoutError
+from md4all.io import ImageReadError, PointCloudReadError
 
 ALL = FRAME_CONDITIONS
 MINI_TRAIN = {"scene-0061", "scene-0553", "scene-0655", "scene-0757", "scene-1077", "scene-1094"}

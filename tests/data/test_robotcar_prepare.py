@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from fixtures.robotcar import TinyRobotCar, make_tiny_robotcar
-from md4all.data.io import ImageReadError
 from md4all.data.robotcar import formats
 from md4all.data.robotcar import prepare as prep
 from md4all.data.robotcar.dataset import RobotCarDepth
 from md4all.data.robotcar.formats import DAY_SCENE, NIGHT_SCENE
 from md4all.data.transforms import SampleTransform
+from md4all.io import ImageReadError
 
 
 @pytest.fixture()

@@ -10,8 +10,8 @@ import torch
 
 from md4all.data import keys
 from md4all.data.__main__ import main as data_main
-from md4all.data.io import write_image_atomic
 from md4all.data.statistics import RunningMoments, normalization_stats
+from md4all.io import write_image_atomic
 
 
 def test_running_moments_equal_torch() -> None:

@@ -12,11 +12,11 @@ from torch.utils.data import default_collate
 
 from md4all.config import conf_dir
 from md4all.data import keys
-from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer, translated_path
 from md4all.data.nuscenes import NuScenesDepth
 from md4all.data.transforms import SampleTransform, to_tensor_image
 from md4all.eval.metrics import DepthMetrics
+from md4all.io import read_image
 from md4all.losses.supervised import SupervisedLoss
 from md4all.methods.build import build_module
 from md4all.methods.supervised import (

@@ -9,7 +9,7 @@ import lightning as L
 import numpy as np
 import pytest
 
-from md4all.data.io import write_image_atomic
+from md4all.io import write_image_atomic
 from md4all.translation.data import UnpairedDataModule
 from md4all.translation.module import Translation
 

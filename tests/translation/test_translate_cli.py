@@ -18,11 +18,11 @@ from omegaconf import DictConfig
 from fixtures.robotcar import make_tiny_robotcar
 from helpers import run_module
 from md4all.config import conf_dir
-from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer
 from md4all.data.nuscenes import NuScenesDepth
 from md4all.data.robotcar.prepare import prepare
 from md4all.data.transforms import resize_image
+from md4all.io import read_image
 from md4all.translate import translate
 from md4all.translation.batch import MANIFEST, frame_filenames, translate_split
 from md4all.translation.translators import Translator

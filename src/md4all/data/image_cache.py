@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from md4all.data.io import read_image, write_bytes_atomic
 from md4all.data.transforms import resize_image
+from md4all.io import read_image, write_bytes_atomic
 
 
 class ResizedImageCache:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from md4all.data.conditions import DAY_CLEAR
-from md4all.data.io import ImageReadError, read_image
+from md4all.io import ImageReadError, read_image
 
 log = logging.getLogger(__name__)
 

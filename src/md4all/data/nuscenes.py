@@ -25,7 +25,6 @@ import torch
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR, FRAME_CONDITIONS
 from md4all.data.image_cache import ResizedImageCache
-from md4all.data.io import read_image, read_lidar_bin, write_json_atomic
 from md4all.data.nuscenes_index import (
     DYNAMIC_FILE,
     LIDAR,
@@ -39,6 +38,7 @@ from md4all.data.nuscenes_index import (
     resolve_dataroot,
 )
 from md4all.geometry.camera import scale_intrinsics
+from md4all.io import read_image, read_lidar_bin, write_json_atomic
 
 log = logging.getLogger(__name__)
 

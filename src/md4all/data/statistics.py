@@ -10,9 +10,9 @@ from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from md4all.data import keys
-from md4all.data.io import read_image
 from md4all.data.mixing import translated_label
 from md4all.data.transforms import to_tensor_image
+from md4all.io import read_image
 
 DAYTIME_GROUPS: dict[str, str] = {"day": "day", "night": "night"}
 

@@ -20,9 +20,9 @@ from torch import Tensor
 
 from md4all.data import keys
 from md4all.data.augment import HeavyNoise, RandomErasing
-from md4all.data.io import read_image
 from md4all.data.mixing import ConditionMixer, translated_path
 from md4all.geometry.camera import scale_intrinsics
+from md4all.io import read_image
 
 
 def resize_image(image: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -44,7 +44,6 @@ import torch
 from torch import Tensor, nn
 
 from md4all.cli import entry_point
-from md4all.data.io import write_bytes_atomic
 from md4all.deploy.model import (
     CONDITIONS,
     DEFAULT_SIZE,
@@ -60,6 +59,7 @@ from md4all.deploy.model import (
     load_depth_net,
 )
 from md4all.deploy.runtime import AOTI_SUFFIX, load_exported, parity_error
+from md4all.io import write_bytes_atomic
 
 log = logging.getLogger(__name__)
 

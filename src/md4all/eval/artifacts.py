@@ -33,12 +33,12 @@ from torch import Tensor
 
 from md4all.data import keys
 from md4all.data.conditions import DAY_RAIN, NIGHT_RAIN
-from md4all.data.io import read_lidar_bin
 from md4all.data.nuscenes import NuScenesDepth, lidar_depth_map
 from md4all.data.nuscenes_index import LIDAR
 from md4all.eval.evaluator import image_batch
 from md4all.eval.metrics import DepthMetrics
 from md4all.eval.results import metrics_table
+from md4all.io import read_lidar_bin
 
 log = logging.getLogger(__name__)
 

@@ -19,7 +19,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from md4all.data.conditions import EVAL_GROUPS
-from md4all.data.io import write_bytes_atomic
 from md4all.eval.metrics import (
     MEDIAN_SUFFIX,
     METRIC_LABELS,
@@ -29,6 +28,7 @@ from md4all.eval.metrics import (
     cap_name,
     table_units,
 )
+from md4all.io import write_bytes_atomic
 
 GROUP_ORDER = tuple(EVAL_GROUPS)  # day-clear, night, day-rain, night-rain, all
 

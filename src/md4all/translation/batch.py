@@ -35,9 +35,9 @@ from tqdm import tqdm
 
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR
-from md4all.data.io import write_image_atomic, write_json_atomic
 from md4all.data.mixing import translated_path
 from md4all.data.transforms import resize_image
+from md4all.io import write_image_atomic, write_json_atomic
 from md4all.translation.translators import Translator, frame_seed
 
 log = logging.getLogger(__name__)

@@ -22,7 +22,7 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 from typing_extensions import override
 
-from md4all.data.io import read_image
+from md4all.io import read_image
 
 log = logging.getLogger(__name__)
 

@@ -34,7 +34,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from md4all.data.io import write_bytes_atomic
+from md4all.io import write_bytes_atomic
 from md4all.translation.networks import ARCHITECTURES, ForkGenerator, Generator, build_generator
 
 log = logging.getLogger(__name__)

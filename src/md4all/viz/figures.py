@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from md4all.data.io import write_bytes_atomic
+from md4all.io import write_bytes_atomic
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 FONT_SCALE = 0.6

@@ -37,9 +37,9 @@ import torch
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR, NIGHT_CLEAR
 from md4all.data.image_cache import ResizedImageCache
-from md4all.data.io import read_image
 from md4all.data.robotcar import camera, formats, laser, prepare
 from md4all.geometry.camera import scale_intrinsics
+from md4all.io import read_image
 
 log = logging.getLogger(__name__)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from md4all.data.io import read_bytes
+from md4all.io import read_bytes
 
 DAY_SCENE = "2014-12-09-13-21-02"
 NIGHT_SCENE = "2014-12-16-18-44-24"

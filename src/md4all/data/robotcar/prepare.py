@@ -36,7 +36,9 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from md4all.data.io import (
+from md4all.data.robotcar import camera, formats, laser
+from md4all.data.robotcar.poses import PoseTrack, build_se3
+from md4all.io import (
     PNG_IEND,
     PNG_MAGIC,
     ImageReadError,
@@ -46,8 +48,6 @@ from md4all.data.io import (
     write_image_atomic,
     write_json_atomic,
 )
-from md4all.data.robotcar import camera, formats, laser
-from md4all.data.robotcar.poses import PoseTrack, build_se3
 
 log = logging.getLogger(__name__)
 

@@ -1,4 +1,4 @@
-"""Tests for md4all.data.io: images, point clouds and JSON, and their error messages."""
+"""Tests for md4all.io: images, point clouds and JSON, and their error messages."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from md4all.data.io import (
+from md4all.io import (
     ImageReadError,
     PointCloudReadError,
     read_image,
