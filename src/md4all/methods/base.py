@@ -202,10 +202,9 @@ class DepthMethod(L.LightningModule, ABC):
         :attr:`test_flip_average` ask for it."""
         if stage not in STAGES:
             raise ValueError(f"stage must be one of {STAGES}, got {stage!r}")
+        flip_average = self.val_flip_average if stage == "val" else self.test_flip_average
         depth = self.predict_depth(batch)
-        if self.val_flip_average if stage == "val" else self.test_flip_average:
-            return self.flip_post_processed_depth(batch, depth, fusion="mean")
-        return depth
+        return self.flip_post_processed_depth(batch, depth, fusion="mean") if flip_average else depth
 
     def evaluate_batch(self, batch: Mapping[str, Any], stage: str) -> None:
         """Update the ``stage`` metrics with :meth:`evaluation_depth` and, in validation with
