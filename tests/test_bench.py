@@ -7,9 +7,10 @@ import re
 import pytest
 import torch
 
+from helpers import randomize_batchnorm_statistics
 from md4all.bench import export_latency, latency_table, run, train_config
-from md4all.timing import count_flops
 from md4all.methods.build import build_module
+from md4all.timing import count_flops
 
 
 def test_bench_table_on_a_tiny_input() -> None:
@@ -114,12 +115,7 @@ def test_export_latency_reports_both_side_by_side() -> None:
     cfg = train_config(["model/size@model=resnet18_synthetic"])
     torch.manual_seed(0)
     depth_net = build_module(cfg.model, cfg.method).depth_net
-    with torch.no_grad():  # non-trivial BatchNorm statistics, so folding them is exercised
-        for name, tensor in depth_net.state_dict().items():
-            if name.endswith("running_mean"):
-                tensor.normal_(0.0, 0.1)
-            elif name.endswith("running_var"):
-                tensor.uniform_(0.5, 1.5)
+    randomize_batchnorm_statistics(depth_net)
     result = export_latency(depth_net, height=64, width=128, repeats=2, warmup=1,
                             peak_gflops=100.0, formats=("onnx", "torchscript"))
     for name in ("eager", "onnx", "torchscript"):

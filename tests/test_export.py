@@ -8,7 +8,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from helpers import run_module
+from helpers import randomize_batchnorm_statistics, run_module
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
 from md4all.deploy.export import SUFFIXES, export, main
@@ -26,12 +26,7 @@ def _checkpoint(path: Path, mode: str = "dataset", seed: int = 0) -> Path:
                                           "paths.root_dir=.", "paths.run_dir=."])
     torch.manual_seed(seed)
     module = build_module(cfg.model, cfg.method)
-    with torch.no_grad():  # non-trivial BatchNorm statistics, so folding them is exercised
-        for name, tensor in module.state_dict().items():
-            if name.endswith("running_mean"):
-                tensor.normal_(0.0, 0.1)
-            elif name.endswith("running_var"):
-                tensor.uniform_(0.5, 1.5)
+    randomize_batchnorm_statistics(module)
     return write_checkpoint(module, path, extra={"input_size": list(SIZE)})
 
 
