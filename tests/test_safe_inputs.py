@@ -166,7 +166,7 @@ def test_lightnings_own_resume_load_is_safe_with_our_plugin(
 # ------------------------------------------------------------------ fail before the run folder
 @pytest.mark.parametrize(("key", "extra"), [("ckpt_path", []),
                                             ("model.encoder.weights", []),
-                                            ("method.teacher", ["ablation=A14"])])
+                                            ("teacher", ["ablation=A14"])])
 def test_a_missing_file_fails_before_the_run_folder(key: str, extra: list[str], tiny_world: Path,
                                                     tmp_path: Path) -> None:
     missing = tmp_path / "no-such-file.ckpt"
@@ -187,11 +187,11 @@ def test_a_missing_data_dir_fails_before_the_run_folder(tmp_path: Path) -> None:
     assert not run_dir.exists()
 
 
-@pytest.mark.parametrize("key", ["ckpt_path", "method.teacher"])
+@pytest.mark.parametrize("key", ["ckpt_path", "teacher"])
 def test_an_unsafe_checkpoint_fails_before_the_run_folder(key: str, evil_ckpt: Path,
                                                           tiny_world: Path, tmp_path: Path) -> None:
     run_dir = tmp_path / "run"
-    extra = ["ablation=A14"] if key == "method.teacher" else []
+    extra = ["ablation=A14"] if key == "teacher" else []
     cfg = _train_cfg(tiny_world.parents[1], run_dir, *extra, f"{key}={evil_ckpt}")
     with pytest.raises(ValueError, match=f"{key}={evil_ckpt}"):
         train(cfg)

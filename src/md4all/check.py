@@ -52,6 +52,7 @@ from md4all.check_report import (
 )
 from md4all.data.mixing import translated_path
 from md4all.io import read_image
+from md4all.runs import set_train_depth_gt
 
 MIN_FREE_GB = 10.0  # warn when the outputs folder's disk has less free space
 MISSING = "file does not exist"
@@ -264,7 +265,7 @@ def run_check(overrides: Sequence[str], sample: int | None = None, workers: int 
 
     from md4all.data.robotcar.dataset import RobotCarDepth
 
-    cfg = compose_train_config(overrides)
+    cfg = set_train_depth_gt(compose_train_config(overrides))
     datamodule = instantiate(cfg.data)
     dataset = str(OmegaConf.select(cfg, "dataset.name") or "?")
     mixer = datamodule.mixer if datamodule.mixer is not None and datamodule.mixer.enabled else None

@@ -30,15 +30,13 @@ def claim_run_dir(run_dir: Path, cfg: DictConfig) -> Path:
     return run_dir
 
 
-def train_data_config(cfg: DictConfig) -> DictConfig:
-    """``cfg.data``, resolved, with ``train.load_depth`` set for a method that trains on the
-    LiDAR GT (its class's ``trains_on_depth_gt``, e.g. :class:`md4all.methods.supervised.Supervised`).
-    """
-    data = OmegaConf.create(OmegaConf.to_container(cfg.data, resolve=True))
-    method = get_class(cfg.method._target_)
-    if data.get("train") is not None:
-        data.train.load_depth = bool(method.trains_on_depth_gt)
-    return data
+def set_train_depth_gt(cfg: DictConfig) -> DictConfig:
+    """Set ``cfg.data.train.load_depth`` (in place) to whether the method trains on the LiDAR GT:
+    its class's ``trains_on_depth_gt`` (e.g. :class:`md4all.methods.supervised.Supervised`), so
+    the run's ``config.yaml`` says what the train split loads. Returns ``cfg``."""
+    if cfg.data.get("train") is not None:
+        cfg.data.train.load_depth = bool(get_class(cfg.method._target_).trains_on_depth_gt)
+    return cfg
 
 
 def is_launched_rank() -> bool:

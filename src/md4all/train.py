@@ -22,7 +22,7 @@ from md4all.methods.build import build_module
 from md4all.methods.teacher import check_teacher
 from md4all.models.pretrained import check_encoder_weights
 from md4all.models.weights import is_url
-from md4all.runs import claim_run_dir, is_launched_rank, train_data_config
+from md4all.runs import claim_run_dir, is_launched_rank, set_train_depth_gt
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +68,7 @@ def train(cfg: DictConfig) -> L.Trainer:
     """Fit the configured method on the configured dataset; returns the finished trainer."""
     check_inputs(cfg)
     L.seed_everything(cfg.seed, workers=True)
-    datamodule = instantiate(train_data_config(cfg))
+    datamodule = instantiate(set_train_depth_gt(cfg).data)
     module = build_module(cfg.model, cfg.method)
     warn_without_translations(cfg)
     # Index the data now (Lightning's own prepare_data/setup calls reuse it): a missing or

@@ -101,7 +101,7 @@ def test_nuscenes_complete_counts_and_checkpoints(nus: tuple[Path, dict[str, Any
     teacher, weights = tmp_path / "teacher.ckpt", tmp_path / "resnet.pth"
     torch.save({"state_dict": {"w": torch.zeros(2), "b": torch.zeros(1)}}, teacher)
     torch.save({"conv.weight": torch.zeros(3)}, weights)
-    code, report = _check(capsys, *_nus_args(root, "method=dd", f"teacher={teacher}",
+    code, report = _check(capsys, *_nus_args(root, "ablation=A14", f"teacher={teacher}",
                                              f"model.encoder.weights={weights}"))
     assert code == 0, report
     assert report.rstrip().endswith("ready: the run can start")
@@ -141,13 +141,13 @@ def test_pickled_teacher_and_missing_teacher_are_problems(
     torch.save({"state_dict": {}, "hook": Evil()}, teacher)
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))  # an empty hub cache
     url = "https://example.invalid/models/resnet18-f37072fd.pth"
-    code, report = _check(capsys, *_nus_args(root, "method=dd", f"teacher={teacher}",
+    code, report = _check(capsys, *_nus_args(root, "ablation=A14", f"teacher={teacher}",
                                              f"model.encoder.weights={url}"), "--sample", "1")
     assert code == 1
     assert "**not loadable**" in _row(report, "teacher")[2] and "weights_only" in report
     assert f"the run downloads it from {url}" in _row(report, "encoder ImageNet weights")[2]
     assert report.rstrip().endswith("NOT ready: 1 problems")
-    code, report = _check(capsys, *_nus_args(root, "method=dd"), "--sample", "1")
+    code, report = _check(capsys, *_nus_args(root, "ablation=A14"), "--sample", "1")
     assert code == 1 and "method.teacher is not set" in report
 
 

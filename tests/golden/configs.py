@@ -47,7 +47,7 @@ def set_teacher(cfg: Any) -> None:
 #: The key map of the redesign (issue 15): where a recorded key lives now.
 #:   dataset.datamodule.*          -> data.* (conf/data/default.yaml), each split's reader
 #:                                    arguments from dataset.splits.<split> (split_args)
-#:   dataset.train_depth_gt        -> the method class's trains_on_depth_gt (runs.train_data_config)
+#:   dataset.train_depth_gt        -> the method class's trains_on_depth_gt (runs.set_train_depth_gt)
 #:   trainer.{skip_nonfinite, channels_last, compile} -> run.*
 #:   method.teacher (sweep.teacher) -> the top-level teacher (method.teacher: ${teacher})
 #:   method.sample_images_per_condition -> callbacks.samples.images_per_condition (a callback)
@@ -78,10 +78,10 @@ def reaching_values(cfg: Any) -> dict[str, Any]:
     ``datamodule`` (the DepthDataModule's arguments), ``trainer`` (lightning.Trainer's arguments
     plus md4all's own training switches).
     """
-    from md4all.runs import train_data_config
+    from md4all.runs import set_train_depth_gt
 
-    plain = OmegaConf.to_container(cfg, resolve=True)
-    data = OmegaConf.to_container(train_data_config(cfg))
+    plain = OmegaConf.to_container(set_train_depth_gt(cfg), resolve=True)
+    data = plain["data"]
     values = {
         "module": plain["method"],
         "depth_net": plain["model"]["depth_net"],

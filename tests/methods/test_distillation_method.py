@@ -9,7 +9,6 @@ import lightning as L
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf.errors import MissingMandatoryValue
 from torch.utils.data import DataLoader
 
 from md4all.config import conf_dir
@@ -18,7 +17,7 @@ from md4all.eval.metrics import DepthMetrics, flip_post_process
 from md4all.losses.distillation import DistillationLoss
 from md4all.methods.build import build_module, load_module, resolve_checkpoint
 from md4all.methods.distillation import DayDistillation
-from md4all.methods.teacher import load_teacher_depth_net
+from md4all.methods.teacher import check_teacher, load_teacher_depth_net
 from md4all.models.depth_net import DepthNet
 from md4all.models.normalization import InputNormalizer
 
@@ -286,8 +285,9 @@ def test_dd_config_composes_and_builds(teacher_ckpt: Path, tmp_path: Path) -> No
     module = build_module(model_config(STUDENT_NORM), cfg.method)
     assert isinstance(module, DayDistillation) and module.teacher_path == str(teacher_ckpt)
     assert isinstance(module.configure_optimizers()["optimizer"], torch.optim.Adam)
-    with pytest.raises(MissingMandatoryValue, match="teacher"):  # method.teacher is required
-        build_module(model_config(STUDENT_NORM), unset.method)
+    assert unset.method.teacher is None  # the top-level teacher; the preflight refuses it
+    with pytest.raises(ValueError, match="set teacher="):
+        check_teacher(unset.method)
 
 
 def test_a11_hybrid_mixes_distillation_and_self_supervision_per_sample(teacher_ckpt: Path) -> None:

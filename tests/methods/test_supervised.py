@@ -32,7 +32,7 @@ from md4all.models.depth_net import DepthNet
 from md4all.models.efficientnet import EfficientNet
 from md4all.models.normalization import InputNormalizer
 from md4all.models.resnet import ResNetEncoder
-from md4all.runs import train_data_config
+from md4all.runs import set_train_depth_gt
 
 
 def tiny_net() -> AdaBins:
@@ -77,10 +77,14 @@ class TestSchedule:
             assert end == pytest.approx([lr / 10 / 2500, lr / 2500])
         assert optimizer.param_groups[1]["betas"][0] == pytest.approx(0.95)  # momentum cycled
 
-    def test_step_size_of_the_synthetic_preset_is_ignored(self):
-        optimizer = _optimizer(parameter_groups(tiny_net(), 1e-3, 0.1))
-        scheduler = one_cycle(optimizer, [1e-4, 1e-3], total_steps=10, step_size=1000)
-        assert scheduler.total_steps == 10
+    def test_the_synthetic_world_gives_supervised_no_self_supervised_keys(self):
+        with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+            sup = compose("train", overrides=["ablation=sup_all", "dataset=synthetic"])
+            base = compose("train", overrides=["dataset=synthetic"])
+        assert "step_size" not in sup.method.scheduler and "pose_temporal_ordering" not in sup.method
+        assert sup.method.scheduler._target_.endswith("one_cycle")
+        assert base.method.scheduler.step_size == 1000 and base.method.pose_temporal_ordering
+        assert sup.model.encoder.width_multiplier == 0.25  # the tiny AdaBins of the world
 
     def test_official_profile_key(self, tmp_path):
         with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
@@ -92,9 +96,9 @@ class TestSchedule:
         assert default.method.optimizer.weight_decay == 0.1 and default.method.lr == 3.57e-4
         assert default.method.gradient_clip_norm == 0.1
         assert default.data.train.load_depth is False  # the method, not the config, asks for GT
-        assert train_data_config(default).train.load_depth is True
+        assert set_train_depth_gt(default).data.train.load_depth is True
         baseline = compose_default()
-        assert train_data_config(baseline).train.load_depth is False
+        assert set_train_depth_gt(baseline).data.train.load_depth is False
 
 
 def compose_default():

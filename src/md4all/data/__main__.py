@@ -138,7 +138,7 @@ def _add_check(commands: argparse._SubParsersAction) -> None:
         help="preflight of a training run: every file it reads, teacher, weights, disk",
         description="Compose the training config as `python -m md4all.train` does and read "
         "every file the run will read; print one Markdown report. Exit status 0 only when the "
-        "run can start, e.g. `python -m md4all.data check dataset=nuscenes method=dd "
+        "run can start, e.g. `python -m md4all.data check dataset=nuscenes ablation=A14 "
         "teacher=outputs/base`.",
     )
     p.add_argument("overrides", nargs="*", help="the run's Hydra overrides, e.g. dataset=nuscenes")

@@ -114,7 +114,7 @@ class DepthMethod(L.LightningModule, ABC):
     val_flip_average: bool = False
     test_flip_average: bool = False
 
-    #: Whether the train split must load the LiDAR GT (``md4all.runs.train_data_config`` sets
+    #: Whether the train split must load the LiDAR GT (``md4all.runs.set_train_depth_gt`` sets
     #: ``data.train.load_depth`` from it).
     trains_on_depth_gt: ClassVar[bool] = False
 

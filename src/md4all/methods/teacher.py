@@ -54,4 +54,4 @@ def check_teacher(method: DictConfig) -> None:
         teacher = resolve_checkpoint(method.teacher, method.get("teacher_checkpoint", "last"))
     except (FileNotFoundError, ValueError) as error:
         raise type(error)(f"teacher={method.teacher}: {error}") from error
-    validate_checkpoint(teacher, "method.teacher", require=("state_dict",))
+    validate_checkpoint(teacher, "teacher", require=("state_dict",))
