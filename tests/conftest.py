@@ -1,4 +1,5 @@
-"""Shared fixtures: a tiny synthetic world generated once per test session."""
+"""Shared fixtures: a tiny synthetic world generated once per test session, and the translation
+tests' image sets and tiny ForkGAN (tests/fixtures/translation.py)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
+from fixtures.translation import domains, tiny_checkpoint  # noqa: F401 - fixtures
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -3,7 +3,7 @@
 PyTorch's CPU kernels for ``reflection_pad2d`` backward and ``avg_pool2d`` backward are slow
 next to a copy, and a 3x3 box mean built from them (as SSIM needs, spec §8.2) dominated the
 loss. The functions here compute exactly the same values; only their gradients are cheaper.
-``tests/test_ops.py`` checks both against PyTorch's own operations in float64.
+``tests/unit/test_ops.py`` checks both against PyTorch's own operations in float64.
 
 It also holds :func:`bin_centers`, the AdaBins bin midpoints that the model and the
 supervised loss share (so ``losses/`` need not import ``models/``).

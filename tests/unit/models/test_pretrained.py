@@ -17,7 +17,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from helpers import run_module
+from helpers import REPO, run_module
 from md4all.config import conf_dir
 from md4all.eval.tables import load_tables, run_registry
 from md4all.models.efficientnet import EfficientNet
@@ -25,7 +25,6 @@ from md4all.models.pretrained import FAMILIES, check_encoder_weights
 from md4all.models.resnet import ResNetEncoder
 from md4all.models.weights import WeightsError, WeightsMismatchError, cached_url_path
 
-REPO = Path(__file__).resolve().parents[2]
 OFFLINE = "http://127.0.0.1:9"  # the discard port: connection refused at once
 TARGET_FAMILY = {"md4all.models.resnet.ResNetEncoder": "resnet18",
                  "md4all.models.efficientnet.EfficientNet": "efficientnet_b5_ap"}

@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 import torch
 
+from fixtures.translation import TINY
 from md4all.translation.data import UnpairedDataModule
 from md4all.translation.module import Translation, linear_decay
-
-from .conftest import TINY
 
 
 class LossRecorder(L.Callback):

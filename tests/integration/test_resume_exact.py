@@ -9,6 +9,7 @@ and step counts), scheduler state, epoch, global step and loop progress. See :da
 from __future__ import annotations
 
 import copy
+import functools
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,15 +20,18 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from md4all.config import conf_dir
+from helpers import KILL_AFTER_MODULE as KILLER
+from helpers import TINY_TRAIN as FAST
+from helpers import run_module
 from md4all.callbacks import resume_as_last_step
+from md4all.config import conf_dir
 from md4all.data.sampling import EpochSampler, ResumableLoader
 from md4all.train import train
-from test_resume_distributed import FAST, KILLER, _run
 
 STEPS = 12
 # Bit-exact kernels, batch 1 (the tiny world's 5 training samples: 5 steps per epoch), a
 # last.ckpt after every step, no sample images.
+_run = functools.partial(run_module, timeout=900)
 EXACT = [*(o for o in FAST if "batch_size" not in o), "data.batch_size=1",
          "trainer.deterministic=true", "trainer.benchmark=false", "trainer.log_every_n_steps=1",
          "callbacks.last_every_n_steps.every_n_train_steps=1"]

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
 
+from helpers import REPO
 from md4all.config import conf_dir
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = REPO / "README.md"
 HEADER = "## Known deviations from the paper and the authors' code"
 PROFILE_DIR = conf_dir() / "profile"
 NOT_SWITCHES = {"name", "defaults"}  # the profile's label and Hydra's defaults list

@@ -10,6 +10,7 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
+from helpers import REPO
 from md4all.config import conf_dir
 from md4all.eval.tables import (
     EVAL_CAPS,
@@ -22,7 +23,6 @@ from md4all.eval.tables import (
 )
 from md4all.experiments import MARKER, SMOKE_TRAIN, check_plan, execute, main, plan, step_state
 
-REPO = Path(__file__).resolve().parents[1]
 TABLES = load_tables(REPO / "experiments")
 REGISTRY = run_registry(TABLES.values())
 

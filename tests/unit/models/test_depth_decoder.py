@@ -6,7 +6,6 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from md4all.timing import count_flops
 from md4all.models.depth_decoder import (
     Conv3x3,
     ConvBlock,
@@ -16,6 +15,7 @@ from md4all.models.depth_decoder import (
     UpsampledConvBlock,
     upsampled_conv_kernel,
 )
+from md4all.timing import count_flops
 
 ENC = [64, 64, 128, 256, 512]
 # spec §11.1: index -> (out, in) channels of the decoder ModuleList

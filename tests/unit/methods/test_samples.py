@@ -11,7 +11,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from known_methods import KnownDepth, content_depth
+from fixtures.known_methods import KnownDepth, content_depth
 from md4all.data import keys
 from md4all.methods.samples import COLUMNS, SamplePictures
 from md4all.viz.colormap import colorize_disparity, colorize_sparse_depth

@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch import Tensor, nn
 
-from known_methods import KnownDepth, content_depth, position_depth
+from fixtures.known_methods import KnownDepth, content_depth, position_depth
 from md4all.data import keys
 from md4all.eval.metrics import flip_post_process
 from md4all.losses.supervised import SupervisedLoss

@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from torch import nn
 from torch.utils.data import DataLoader
 
-from known_methods import KnownDepth, position_depth
+from fixtures.known_methods import KnownDepth, position_depth
 from md4all.config import conf_dir
 from md4all.data import keys
 from md4all.eval.evaluator import ProtocolEvaluator

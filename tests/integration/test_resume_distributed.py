@@ -2,48 +2,28 @@
 
 from __future__ import annotations
 
+import functools
 import json
-import os
-import subprocess
 from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from helpers import KILL_AFTER_MODULE as KILLER
+from helpers import TINY_TRAIN as FAST
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.sampling import EpochSampler, SeededSamples, sample_seed
 from md4all.train import train
 
-FAST = ["dataset=synthetic", "dataset.world.preset=tiny", "data.num_workers=0",
-        "data.batch_size=2", "trainer.enable_progress_bar=false",
-        "+trainer.enable_model_summary=false", "callbacks.samples.images_per_condition=0"]
 # No validation, a last.ckpt after every step, bit-exact kernels.
 RESUMABLE = ["+trainer.limit_val_batches=0", "trainer.deterministic=true",
              "trainer.benchmark=false", "callbacks.last_every_n_steps.every_n_train_steps=1",
              "trainer.log_every_n_steps=1"]
 
-KILLER = '''
-import os, signal
-import lightning as L
-
-class KillAfter(L.Callback):
-    """SIGKILLs the process when step `steps` starts: last.ckpt of step steps-1... is on disk."""
-    def __init__(self, steps: int) -> None:
-        self.steps = steps
-    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
-        if trainer.global_step == self.steps:
-            os.kill(os.getpid(), signal.SIGKILL)
-'''
-
-
-def _run(module: str, *args: str, cwd: Path, extra_path: Path | None = None,
-         ) -> subprocess.CompletedProcess[str]:
-    """:func:`run_module` with ``extra_path`` first on the child's ``PYTHONPATH``."""
-    env = None if extra_path is None else {
-        "PYTHONPATH": os.pathsep.join([str(extra_path), os.environ.get("PYTHONPATH", "")])}
-    return run_module(module, *args, cwd=cwd, timeout=900, env=env)
+#: Subprocess runs of this file may take long (DDP start-up, several trainings).
+_run = functools.partial(run_module, timeout=900)
 
 
 def _state(ckpt: Path) -> dict[str, torch.Tensor]:

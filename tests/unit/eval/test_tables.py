@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 import yaml
 
+from helpers import REPO
 from md4all.eval.tables import Column, TableError, load_table, run_registry, table_paths
 
-REPO = Path(__file__).resolve().parents[2]
 PAPER_TEX = REPO.parent / "shared" / "paper" / "md4all_iccv2023.tex"
 TABLE_FILES = sorted((REPO / "experiments").glob("*.yaml"))  # pathlib, not Hydra's glob
 TABLES = {path.stem: load_table(path) for path in TABLE_FILES}
