@@ -30,15 +30,18 @@ def run_module(module: str, *args: str, cwd: Path, timeout: float = 600,
                           capture_output=True, text=True, timeout=timeout)
 
 
-def randomize_batchnorm_statistics(module: torch.nn.Module) -> None:
+def randomize_batchnorm_statistics(module: torch.nn.Module,
+                                   num_batches_tracked: int | None = None) -> None:
     """Non-trivial BatchNorm running statistics (mean ~N(0, 0.1), var ~U(0.5, 1.5)) in place,
-    so that folding them into convolutions is exercised."""
+    so that folding them into convolutions is exercised; ``num_batches_tracked`` set if given."""
     with torch.no_grad():
         for name, tensor in module.state_dict().items():
             if name.endswith("running_mean"):
                 tensor.normal_(0.0, 0.1)
             elif name.endswith("running_var"):
                 tensor.uniform_(0.5, 1.5)
+            elif name.endswith("num_batches_tracked") and num_batches_tracked is not None:
+                tensor.fill_(num_batches_tracked)
 
 
 #: Overrides of a tiny training run on the session's tiny world (add paths.data_dir=...).

@@ -20,7 +20,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from helpers import run_module
+from helpers import randomize_batchnorm_statistics, run_module
 from md4all.config import conf_dir
 from md4all.convert import (
     ConversionError,
@@ -152,14 +152,7 @@ def _source_module(seed: int = 0) -> torch.nn.Module:
                                           "paths.run_dir=."])
     torch.manual_seed(seed)
     module = build_module(cfg.model, cfg.method)
-    with torch.no_grad():
-        for name, tensor in module.state_dict().items():
-            if name.endswith("running_mean"):
-                tensor.normal_(0.0, 0.1)
-            elif name.endswith("running_var"):
-                tensor.uniform_(0.5, 1.5)
-            elif name.endswith("num_batches_tracked"):
-                tensor.fill_(7)
+    randomize_batchnorm_statistics(module, num_batches_tracked=7)
     return module.eval()
 
 
