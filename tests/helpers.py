@@ -44,10 +44,12 @@ def randomize_batchnorm_statistics(module: torch.nn.Module,
                 tensor.fill_(num_batches_tracked)
 
 
-#: Overrides of a tiny training run on the session's tiny world (add paths.data_dir=...).
-TINY_TRAIN = ["dataset=synthetic", "dataset.world.preset=tiny", "data.num_workers=0",
-              "data.batch_size=2", "trainer.enable_progress_bar=false",
-              "+trainer.enable_model_summary=false", "callbacks.samples.images_per_condition=0"]
+#: Overrides of a tiny run (training or evaluation) on the session's tiny world (add
+#: paths.data_dir=...); TINY_TRAIN adds what only training has.
+TINY_RUN = ["dataset=synthetic", "dataset.world.preset=tiny", "data.num_workers=0",
+            "data.batch_size=2", "trainer.enable_progress_bar=false",
+            "+trainer.enable_model_summary=false"]
+TINY_TRAIN = [*TINY_RUN, "callbacks.samples.images_per_condition=0"]
 
 #: A callback module for training subprocesses: ``KillAfter(steps)`` SIGKILLs the process when
 #: step ``steps`` starts (so last.ckpt of the step before is on disk).

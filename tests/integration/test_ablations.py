@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from md4all.config import conf_dir
 from md4all.train import train
@@ -26,7 +25,7 @@ def _cfg(tiny_world: Path, run_dir: Path, *overrides: str):
 
 
 def _needs_teacher(cfg) -> bool:
-    return "teacher" in cfg.method.keys() and OmegaConf.is_missing(cfg.method, "teacher")
+    return "teacher" in cfg.method.keys() and cfg.method.teacher is None
 
 
 def test_rows_cover_the_papers_tables() -> None:
@@ -81,7 +80,7 @@ def test_rows_encode_their_recipe(tiny_world: Path, tmp_path: Path) -> None:
 
 
 def test_distillation_row_without_teacher_fails_early(tiny_world: Path, tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="method.teacher"):
+    with pytest.raises(ValueError, match="set teacher="):
         train(_cfg(tiny_world, tmp_path / "run", "ablation=A14"))
     assert not (tmp_path / "run").exists()  # nothing was started
     with pytest.raises(FileNotFoundError, match="teacher=/no/such"):

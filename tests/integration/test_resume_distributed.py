@@ -11,8 +11,8 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from helpers import KILL_AFTER_MODULE as KILLER
+from helpers import TINY_RUN, run_module
 from helpers import TINY_TRAIN as FAST
-from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.sampling import EpochSampler, SeededSamples, sample_seed
 from md4all.train import train
@@ -104,7 +104,7 @@ def test_ddp_two_processes_train_and_evaluate_like_one(tiny_world: Path, tmp_pat
     assert torch.load(ckpt, weights_only=True)["global_step"] == 2
     metrics = {}
     for name, extra in (("one", []), ("two", ddp)):
-        out = _run("md4all.evaluate", *FAST, *extra, data, f"checkpoint={ckpt}", "split=val",
+        out = _run("md4all.evaluate", *TINY_RUN, *extra, data, f"checkpoint={ckpt}", "split=val",
                    f"hydra.run.dir={tmp_path / name}", cwd=tmp_path)
         assert out.returncode == 0, out.stderr[-4000:]
         metrics[name] = json.loads((tmp_path / name / "metrics.json").read_text())

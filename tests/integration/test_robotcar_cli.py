@@ -10,10 +10,10 @@ import pytest
 from fixtures.robotcar import make_tiny_robotcar
 from helpers import run_module
 
-FAST = ["model/size@model=resnet18_synthetic", "dataset.height=64", "dataset.width=128",
-        "data.num_workers=0", "data.batch_size=2",
+FAST = ["dataset.height=64", "dataset.width=128", "data.num_workers=0", "data.batch_size=2",
         "data.eval_batch_size=2", "trainer.enable_progress_bar=false",
         "trainer.log_every_n_steps=1"]
+SMALL_NETS = "model/size@model=resnet18_synthetic"  # training only (evaluate: from the checkpoint)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_prepare_cli_reports_a_missing_scene(tmp_path: Path) -> None:
 
 def test_train_dd_and_evaluate_day_and_night(prepared: Path) -> None:
     runs = prepared.parent / "runs"
-    data = [f"dataset.root={prepared}", *FAST, "trainer.max_steps=2",
+    data = [f"dataset.root={prepared}", *FAST, SMALL_NETS, "trainer.max_steps=2",
             "trainer.val_check_interval=2"]
     base = run_module("md4all.train", "method=baseline", "dataset=robotcar", *data,
                       f"hydra.run.dir={runs / 'base'}", cwd=prepared.parent)
