@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -13,10 +14,10 @@ from md4all.train import train
 ROWS = sorted(p.stem for p in (conf_dir() / "ablation").glob("*.yaml"))
 
 
-def _cfg(tiny_world: Path, run_dir: Path, *overrides: str):
+def _cfg(world: Path, run_dir: Path, *overrides: str):
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         return compose("train", overrides=[
-            "dataset=synthetic", "dataset.world.preset=tiny", f"paths.data_dir={tiny_world.parents[1]}",
+            "dataset=synthetic", "dataset.world.preset=tiny", f"paths.data_dir={world.parents[1]}",
             f"paths.root_dir={run_dir.parent}", f"paths.run_dir={run_dir}",
             "data.num_workers=0", "data.batch_size=2",
             "trainer.max_steps=2", "trainer.val_check_interval=2", "trainer.enable_progress_bar=false",
@@ -34,54 +35,63 @@ def test_rows_cover_the_papers_tables() -> None:
     assert {"robotcar_baseline", "robotcar_AD", "robotcar_DD", "robotcar_DD_no_test_norm"} <= set(ROWS)
 
 
+@pytest.fixture(scope="module")
+def world(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of the session's tiny world: this module writes translations into it, and the
+    session world stays as generated (tests compare it with a fresh generation)."""
+    copy = tmp_path_factory.mktemp("ablations-data") / "synthetic" / tiny_world.name
+    shutil.copytree(tiny_world, copy)
+    return copy
+
+
 @pytest.fixture(scope="module", autouse=True)
-def cyclegan_translations(tiny_world: Path) -> None:
+def cyclegan_translations(world: Path) -> None:
     """Row gan_cyclegan reads translated/night-cyclegan/: made here by the image-space translator."""
     from md4all.translate import translate
 
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
         translate(compose("translate", overrides=[
             "dataset=synthetic", "dataset.world.preset=tiny",
-            f"paths.data_dir={tiny_world.parents[1]}", f"paths.root_dir={tiny_world.parents[2]}",
+            f"paths.data_dir={world.parents[1]}", f"paths.root_dir={world.parents[2]}",
             "translator=image_night", "translate.name=night-cyclegan",
             "translate.num_workers=0", "translate.progress=false",
         ]))
 
 
 @pytest.fixture(scope="module")
-def teacher(tiny_world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def teacher(world: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("ablations") / "A4"
-    train(_cfg(tiny_world, run_dir, "ablation=A4"))
+    train(_cfg(world, run_dir, "ablation=A4"))
     return run_dir
 
 
 @pytest.mark.parametrize("row", ROWS)
-def test_row_trains_two_steps(row: str, tiny_world: Path, teacher: Path, tmp_path: Path) -> None:
+def test_row_trains_two_steps(row: str, world: Path, teacher: Path, tmp_path: Path) -> None:
     run_dir = tmp_path / row
-    cfg = _cfg(tiny_world, run_dir, f"ablation={row}")
+    cfg = _cfg(world, run_dir, f"ablation={row}")
     if _needs_teacher(cfg):
-        cfg = _cfg(tiny_world, run_dir, f"ablation={row}", f"teacher={teacher}")
+        cfg = _cfg(world, run_dir, f"ablation={row}", f"teacher={teacher}")
     trainer = train(cfg)
     assert trainer.global_step == 2
     assert (run_dir / "checkpoints" / "last.ckpt").is_file()
     assert "val/day-clear/abs_rel" in trainer.callback_metrics
 
 
-def test_rows_encode_their_recipe(tiny_world: Path, tmp_path: Path) -> None:
-    a6 = _cfg(tiny_world, tmp_path / "a", "ablation=A6")
+def test_rows_encode_their_recipe(world: Path, tmp_path: Path) -> None:
+    a6 = _cfg(world, tmp_path / "a", "ablation=A6")
     assert a6.mixing.translate_pose and a6.mixing.translate_targets
     assert a6.model.normalizer.mode == "daytime" and a6.augmentation.noise.probability == 0.5
-    a9 = _cfg(tiny_world, tmp_path / "b", "ablation=A9")
+    a9 = _cfg(world, tmp_path / "b", "ablation=A9")
     assert a9.model.normalizer.mode == "dataset" and a9.mixing.conditions == ["night"]
-    a15 = _cfg(tiny_world, tmp_path / "c", "ablation=A15", "teacher=x")
+    a15 = _cfg(world, tmp_path / "c", "ablation=A15", "teacher=x")
     assert a15.method.eval_normalization.mode == "dataset"
     assert a15.mixing.conditions == ["night", "rain"]
-    assert _cfg(tiny_world, tmp_path / "d", "ablation=A0").method.loss.velocity_weight == 0.0
+    assert _cfg(world, tmp_path / "d", "ablation=A0").method.loss.velocity_weight == 0.0
 
 
-def test_distillation_row_without_teacher_fails_early(tiny_world: Path, tmp_path: Path) -> None:
+def test_distillation_row_without_teacher_fails_early(world: Path, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="set teacher="):
-        train(_cfg(tiny_world, tmp_path / "run", "ablation=A14"))
+        train(_cfg(world, tmp_path / "run", "ablation=A14"))
     assert not (tmp_path / "run").exists()  # nothing was started
     with pytest.raises(FileNotFoundError, match="teacher=/no/such"):
-        train(_cfg(tiny_world, tmp_path / "run", "ablation=A14", "teacher=/no/such"))
+        train(_cfg(world, tmp_path / "run", "ablation=A14", "teacher=/no/such"))
