@@ -14,6 +14,7 @@ defaults:
   - callbacks: none
   - hydra: default
   - optional local: default
+
 task_name: evaluate
 seed: 42
 checkpoint: ???
