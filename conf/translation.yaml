@@ -32,6 +32,19 @@ translate:
   num_workers: 4
   preview_size: 4          # image pairs in the per-epoch sample grid
 
+# Optional pre-training stage on a second dataset's folders (or .txt image lists), then the
+# fine-tuning on translate.domain_a/b from its weights (md4all pre-trains the snow ForkGAN on
+# Boreas: python -m md4all.translation.boreas writes clear.txt / snow.txt). Runs in <run>/pretrain/
+# and ends in pretrain/checkpoints/pretrained.ckpt; the other translate.* keys are shared.
+pretrain:
+  domain_a: null           # null: no pre-training stage
+  domain_b: null
+  source_crop: null        # [top, left, height, width] of the pre-training images (null: none)
+  length: null             # items per epoch (null: max(|A|, |B|))
+  n_epochs: null           # null: translator.module.n_epochs
+  n_epochs_decay: null     # null: translator.module.n_epochs_decay
+  max_steps: -1            # optimiser steps of the stage (-1: its epochs decide)
+
 trainer:
   _target_: lightning.Trainer
   accelerator: auto

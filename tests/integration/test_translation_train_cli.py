@@ -11,22 +11,12 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from omegaconf import DictConfig
 
+from fixtures.translation import translation_config as config
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.data.augment import RandomErasing
 from md4all.translation.image import ImageNight, ImageRain
 from md4all.translation.train import train_translation
-
-
-def config(domains: tuple[Path, Path], run_dir: Path, *overrides: str) -> DictConfig:
-    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        return compose("translation", overrides=[
-            "translator=forkgan_tiny", f"translate.domain_a={domains[0]}",
-            f"translate.domain_b={domains[1]}", "translate.load_size=[24,24]",
-            "translate.num_workers=0", "translate.batch_size=2", "translate.length=4",
-            "translate.preview_size=2", "translate.target=night", f"paths.run_dir={run_dir}",
-            f"paths.root_dir={run_dir.parent}", "trainer.enable_progress_bar=false",
-            "trainer.log_every_n_steps=1", "+trainer.enable_model_summary=false", *overrides])
 
 
 @pytest.fixture(scope="module")

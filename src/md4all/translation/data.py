@@ -1,7 +1,7 @@
 """Unpaired image folders for translation training (spec B.6, the port's ``unaligned`` mode).
 
 Domain A (e.g. day / day-clear frames) and domain B (night or rain frames) are two folders of
-images, searched recursively. One item pairs A image ``i`` with a random B image (the port's
+images, searched recursively, or two ``.txt`` lists of image paths. One item pairs A image ``i`` with a random B image (the port's
 default) or B image ``i`` (``serial_batches``). Each image is, independently: optionally cropped
 to a fixed box (``source_crop``; RobotCar's bonnet: ``[0, 0, 768, 1280]``), resized to
 ``load_size``, randomly cropped to ``crop_size`` and flipped left-right, then scaled to [-1, 1].
@@ -30,19 +30,43 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".we
 
 
 def list_images(folder: str | Path, key: str = "folder") -> list[Path]:
-    """All image files under ``folder`` (recursive, sorted).
+    """All image files under ``folder`` (recursive, sorted), or those a ``.txt`` list names.
+
+    A list file holds one image path a line (relative paths are relative to the list's folder;
+    blank lines and ``#`` comments are skipped), e.g. the domain lists of
+    :mod:`md4all.translation.boreas`.
 
     Raises:
-        FileNotFoundError: ``folder`` is missing or holds no image (naming ``key``).
+        FileNotFoundError: ``folder`` is missing or holds no image, or a listed image is missing
+            (naming ``key``).
     """
     folder = Path(folder)
+    if folder.is_file() and folder.suffix.lower() == ".txt":
+        return _read_list(folder, key)
     if not folder.is_dir():
-        raise FileNotFoundError(f"{key}={folder}: no such folder (expected a folder of images)")
+        raise FileNotFoundError(f"{key}={folder}: no such folder (expected a folder of images "
+                                "or a .txt list of images)")
     files = sorted(p for p in folder.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES
                    and p.is_file() and not p.name.startswith("."))
     if not files:
         raise FileNotFoundError(f"{key}={folder}: no image files ({', '.join(IMAGE_SUFFIXES)}) "
                                 "found in it or its sub-folders")
+    return files
+
+
+def _read_list(list_file: Path, key: str) -> list[Path]:
+    files = []
+    for number, line in enumerate(list_file.read_text().splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        path = Path(line) if Path(line).is_absolute() else list_file.parent / line
+        if not path.is_file():
+            raise FileNotFoundError(f"{key}={list_file}: line {number} names {path}, which is "
+                                    "not a file")
+        files.append(path)
+    if not files:
+        raise FileNotFoundError(f"{key}={list_file}: the list names no image")
     return files
 
 
@@ -72,7 +96,7 @@ class UnpairedImages(Dataset):
     """Items ``{"a": [3,h,w], "b": [3,h,w]}`` in [-1, 1] plus their paths (``a_path``, ``b_path``).
 
     Args:
-        domain_a, domain_b: folders of images.
+        domain_a, domain_b: folders of images or ``.txt`` lists of image paths.
         load_size: ``[H, W]`` every image is resized to.
         crop_size: ``[h, w]`` random crop after the resize (``None``: no crop); the output size
             (crop or load) must be a multiple of 4.
@@ -80,14 +104,17 @@ class UnpairedImages(Dataset):
         flip: random horizontal flips.
         serial_batches: pair A ``i`` with B ``i`` instead of a random B image.
         length: items per epoch (``None``: ``max(|A|, |B|)``, the port's).
+        config_key: the config group of the folders, for the error messages (``translate``,
+            ``pretrain``).
     """
 
     def __init__(self, domain_a: str | Path, domain_b: str | Path,
                  load_size: Sequence[int] = (320, 576), crop_size: Sequence[int] | None = None,
                  source_crop: Sequence[int] | None = None, flip: bool = True,
-                 serial_batches: bool = False, length: int | None = None) -> None:
-        self.files_a = list_images(domain_a, "translate.domain_a")
-        self.files_b = list_images(domain_b, "translate.domain_b")
+                 serial_batches: bool = False, length: int | None = None,
+                 config_key: str = "translate") -> None:
+        self.files_a = list_images(domain_a, f"{config_key}.domain_a")
+        self.files_b = list_images(domain_b, f"{config_key}.domain_b")
         self.load_size = _size(load_size, "translate.load_size")
         self.crop_size = _size(crop_size, "translate.crop_size")
         out = self.crop_size or self.load_size
@@ -99,9 +126,10 @@ class UnpairedImages(Dataset):
             raise ValueError(f"translate.crop_size {list(self.crop_size)} exceeds "
                              f"translate.load_size {list(self.load_size)}")
         if source_crop is not None and len(source_crop) != 4:
-            raise ValueError(f"translate.source_crop must be [top, left, height, width], got "
+            raise ValueError(f"{config_key}.source_crop must be [top, left, height, width], got "
                              f"{list(source_crop)}")
         self.source_crop = tuple(int(v) for v in source_crop) if source_crop else None
+        self.config_key = config_key
         self.flip, self.serial_batches = flip, serial_batches
         self.length = length or max(len(self.files_a), len(self.files_b))
 
@@ -114,8 +142,9 @@ class UnpairedImages(Dataset):
         if self.source_crop is not None:
             top, left, height, width = self.source_crop
             if top + height > image.shape[0] or left + width > image.shape[1]:
-                raise ValueError(f"{path}: translate.source_crop {list(self.source_crop)} does "
-                                 f"not fit the image ({image.shape[1]}x{image.shape[0]})")
+                raise ValueError(f"{path}: {self.config_key}.source_crop "
+                                 f"{list(self.source_crop)} does not fit the image "
+                                 f"({image.shape[1]}x{image.shape[0]})")
             image = image[top:top + height, left:left + width]
         image = resize(image, *self.load_size)
         if self.crop_size is not None:
@@ -157,10 +186,11 @@ class UnpairedDataModule(L.LightningDataModule):
                  load_size: Sequence[int] = (320, 576), crop_size: Sequence[int] | None = None,
                  source_crop: Sequence[int] | None = None, flip: bool = True,
                  serial_batches: bool = False, length: int | None = None, batch_size: int = 1,
-                 num_workers: int = 4, preview_size: int = 4, pin_memory: bool = True) -> None:
+                 num_workers: int = 4, preview_size: int = 4, pin_memory: bool = True,
+                 config_key: str = "translate") -> None:
         super().__init__()
         self.dataset = UnpairedImages(domain_a, domain_b, load_size, crop_size, source_crop, flip,
-                                      serial_batches, length)
+                                      serial_batches, length, config_key)
         self.batch_size, self.num_workers = batch_size, num_workers
         self.preview_size, self.pin_memory = preview_size, pin_memory
         log.info("unpaired training images: %d in domain A (%s), %d in domain B (%s)",

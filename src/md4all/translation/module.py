@@ -27,9 +27,10 @@ lr for ``n_epochs`` epochs and a linear decay over ``n_epochs_decay`` more; the 
 the end of each epoch (the port steps at the start, so its last epoch runs at lr 0). Mixed
 precision comes from ``trainer.precision=16-mixed`` (the port's AMP, one shared GradScaler).
 After every epoch a sample grid of fixed images is written to ``<run>/samples/epochNNNN.png``.
-Checkpoints hold networks, optimisers and schedulers; the image pools are not saved (they refill
-within the first ``pool_size`` images after a resume). With manual optimisation Lightning's
-``global_step`` counts optimiser steps: 5 per batch for ForkGAN, 2 for CycleGAN.
+Checkpoints hold networks, optimisers, schedulers and the stage (``STAGE_KEY``); the image pools
+are not saved (they refill within the first ``pool_size`` images after a resume). With manual
+optimisation Lightning's ``global_step`` counts optimiser steps: 5 per batch for ForkGAN, 2 for
+CycleGAN.
 """
 
 from __future__ import annotations
@@ -69,6 +70,8 @@ FORKGAN_ROLES = {
     "refinement": (("refine_a", "refine_a"), ("refine_b", "refine_b")),
 }
 CYCLEGAN_ROLES = {"translation": FORKGAN_ROLES["translation"]}
+# The checkpoint entry naming the training stage: "pretrain" or "train" (absent: "train").
+STAGE_KEY = "translation_stage"
 
 
 def linear_decay(n_epochs: int, n_epochs_decay: int) -> Callable[[int], float]:
@@ -156,6 +159,11 @@ class Translation(L.LightningModule):
                       for pairs in self.roles.values() for _, stream in pairs}
         self.last_losses: dict[str, float] = {}
         self._preview: dict[str, Tensor] | None = None
+        self.stage = "train"  # "pretrain" in the pre-training stage, saved as STAGE_KEY
+
+    @override
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint[STAGE_KEY] = self.stage
 
     # ----------------------------------------------------------------------------------------
     # Losses
