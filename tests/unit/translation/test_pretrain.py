@@ -127,3 +127,15 @@ def test_errors_before_a_run_folder_exists(two_stage: Path, domains: tuple[Path,
             domains, tmp_path / "c",
             f"ckpt_path={two_stage / 'pretrain' / 'checkpoints' / PRETRAINED}"))
     assert not any(tmp_path.iterdir())
+
+
+def test_cyclegan_pretrains_too(domains: tuple[Path, Path], lists: dict[str, Path],
+                                tmp_path: Path) -> None:
+    """The stages are the translator's: a tiny CycleGAN, 1 pre-training and 1 fine-tuning epoch."""
+    trainer = train_translation(config(domains, lists, tmp_path / "run", "translator=cyclegan_tiny",
+                                       "pretrain.n_epochs_decay=0",
+                                       "translator.module.n_epochs_decay=0"))
+    assert trainer.lightning_module.architecture == "cyclegan" and trainer.current_epoch == 1
+    boundary = load(tmp_path / "run" / "pretrain" / "checkpoints" / PRETRAINED)
+    assert boundary[STAGE_KEY] == "pretrain" and boundary["epoch"] == 1
+    assert boundary["global_step"] == 2 * 2  # 2 batches of 2 optimiser steps
