@@ -7,6 +7,11 @@ DAY_RAIN = "day-rain"
 NIGHT_CLEAR = "night-clear"
 NIGHT_RAIN = "night-rain"
 FRAME_CONDITIONS = (DAY_CLEAR, DAY_RAIN, NIGHT_CLEAR, NIGHT_RAIN)
+# DENSE (spec dense_reference §13): day-time light fog, dense fog and snow.
+DAY_LIGHT_FOG = "day-light-fog"
+DAY_DENSE_FOG = "day-dense-fog"
+DAY_SNOW = "day-snow"
+DENSE_CONDITIONS = (DAY_CLEAR, DAY_LIGHT_FOG, DAY_DENSE_FOG, DAY_SNOW)
 
 # Evaluation groups: name -> substring a frame's condition must contain ("" matches all).
 EVAL_GROUPS: dict[str, str] = {
@@ -14,6 +19,9 @@ EVAL_GROUPS: dict[str, str] = {
     "night": "night",
     "day-rain": DAY_RAIN,
     "night-rain": NIGHT_RAIN,
+    "fog": "light-fog",  # md4all's DENSE "fog" is light fog only
+    "dense-fog": DAY_DENSE_FOG,
+    "snow": "snow",
     "all": "",
 }
 

@@ -405,9 +405,11 @@ class TestProtocolMetrics:
         assert set(k.split("/")[0] for k in out) == {"raw", "med"}
 
     def test_agrees_with_depth_metrics(self):
-        pred, gt = make_batch(5, 4, size=(6, 8))
+        pred, gt = make_batch(5, 7, size=(6, 8))
         pred = torch.nn.functional.avg_pool2d(pred, 2)  # exercise the upsampling
-        conditions = ["day-clear", "night-rain", "day-rain", "night-clear"]
+        # one frame per condition, so that every evaluation group (DENSE's too) has images
+        conditions = ["day-clear", "night-rain", "day-rain", "night-clear", "day-light-fog",
+                      "day-dense-fog", "day-snow"]
         legacy = DepthMetrics(max_depth=50.0)
         legacy.update(pred, gt, conditions)
         protocol = ProtocolMetrics(caps=(50.0,), flip=False)
