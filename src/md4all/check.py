@@ -289,7 +289,10 @@ def run_check(overrides: Sequence[str], sample: int | None = None, workers: int 
     if world is None or world[0] == "complete":
         reader_class = reader_args(next(iter(factories.values())))[0] if factories else None
         robotcar = isinstance(reader_class, type) and issubclass(reader_class, RobotCarDepth)
-        out += (robotcar_layout if robotcar else nuscenes_layout)(factories, translations)
+        if dataset == "dense":  # the files below and the reader's own errors cover its layout
+            out += [f"- DENSE reader {reader_class.__name__}: no layout summary"]
+        else:
+            out += (robotcar_layout if robotcar else nuscenes_layout)(factories, translations)
         states, tasks = index_splits(datamodule, test_read, sample, int(cfg.seed), issues)
         findings = run_file_tasks(tasks, workers, progress)
         out += ["", "## Key frames", "", *counts_section(dataset, states, sample is not None)]

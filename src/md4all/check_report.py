@@ -16,7 +16,15 @@ from typing import Any, NamedTuple
 
 from omegaconf import DictConfig, OmegaConf
 
-from md4all.data.conditions import DAY_CLEAR, FRAME_CONDITIONS, NIGHT_CLEAR, groups_of
+from md4all.data.conditions import (
+    DAY_CLEAR,
+    DAY_LIGHT_FOG,
+    DAY_SNOW,
+    DENSE_CONDITIONS,
+    FRAME_CONDITIONS,
+    NIGHT_CLEAR,
+    groups_of,
+)
 
 SHOWN = 5  # paths listed per kind of problem
 SPLITS = ("train", "val", "test")
@@ -49,6 +57,12 @@ PAPER: dict[str, dict[str, PaperSplit]] = {
     "robotcar": {
         "train": PaperSplit((DAY_CLEAR,), {DAY_CLEAR: 16563, "all": 16563}),
         "test": PaperSplit((DAY_CLEAR, NIGHT_CLEAR), {"night": 709, "all": 1411}),
+    },
+    # md4all appendix (DENSE): after the CAN filters; no total is stated for val
+    "dense": {
+        "train": PaperSplit((DAY_CLEAR,), {DAY_CLEAR: 7947, "all": 7947}),
+        "val": PaperSplit((DAY_CLEAR, DAY_LIGHT_FOG, DAY_SNOW),
+                          {DAY_CLEAR: 289, DAY_LIGHT_FOG: 543, DAY_SNOW: 1281}),
     },
 }
 # Spec §9: a nuScenes epoch is 2 x 15129 = 30258 items, 1892 steps of 16 (the authors keep the
@@ -209,7 +223,7 @@ def counts_section(dataset: str, states: dict[str, SplitState], sampled: bool) -
         paper = PAPER.get(dataset, {}).get(state.name)
         stated = paper.counts if paper else {}
         for group in (*state.conditions, *(g for g in ("night",) if g in stated)):
-            n = (state.per_condition[group] if group in FRAME_CONDITIONS else
+            n = (state.per_condition[group] if group in (*FRAME_CONDITIONS, *DENSE_CONDITIONS) else
                  sum(c for cond, c in state.per_condition.items() if group in groups_of(cond)))
             rows.append((state.name, group, _n(n), _n(stated.get(group))))
         comparable = paper is not None and set(paper.conditions) == set(state.conditions)
@@ -256,6 +270,10 @@ def filter_rows(states: dict[str, SplitState]) -> list[str]:
         elif "filtered" in stats:  # RobotCar reader
             name = stats["filter"] if stats["filter"] == "off" else f"`{stats['filter']}`"
             rows.append((state.name, name, _n(stats["filtered"]), "—"))
+        elif "dropped" in stats:  # DENSE reader: labels and CAN filters, by reason
+            reasons = ", ".join(f"{k} {v}" for k, v in sorted(stats["dropped"].items()))
+            rows.append((state.name, f"labels + CAN ({reasons or 'none'})",
+                         _n(sum(stats["dropped"].values())), "—"))
     header = ("split", "static filter", "key frames dropped", "dropped: no context frame")
     return _table(header, rows) if rows else ["(the readers report no filter counts)"]
 

@@ -20,6 +20,7 @@ from fixtures.dense import (
     make_tiny_dense,
     surface_scan,
 )
+from md4all.check import run_check
 from md4all.config import conf_dir
 from md4all.data import keys
 from md4all.data.conditions import (
@@ -291,3 +292,14 @@ def test_dataset_dense_composes_and_reads_the_fixture(tiny):
     assert val.conditions_of_items() == [DAY_CLEAR, DAY_LIGHT_FOG, DAY_SNOW, DAY_SNOW]
     train = instantiate(cfg.data.train)(transform=None)
     assert len(train) == 3 and train.frame_ids == (-1, 0, 1)  # clip targets
+
+
+def test_preflight_check_counts_next_to_the_paper(tiny, tmp_path):
+    """``python -m md4all.data check dataset=dense`` counts per split and condition."""
+    result = run_check(["dataset=dense", f"dataset.root={tiny.root}",
+                        "dataset.reader.history_range=[-2,2]", f"paths.root_dir={tmp_path}"],
+                       sample=None, workers=1, min_free_gb=0.0)
+    for row in ("| train | day-clear | 3 | 7,947 |", "| val | day-clear | 1 | 289 |",
+                "| val | day-light-fog | 1 | 543 |", "| val | day-snow | 2 | 1,281 |"):
+        assert row in result.report
+    assert "static 1, turning 1, unlabelled 1" in result.report

@@ -116,6 +116,7 @@ class DenseDepth(torch.utils.data.Dataset):
         formats.lidar_relpath("x", lidar_echo)  # validates the echo name
         self.root = Path(root).expanduser().absolute()
         self.split = split
+        self.conditions = tuple(sorted(set(conditions)))
         self.load_depth = load_depth
         self.history_folder = history_folder
         self.frame_rate_hz = float(frame_rate_hz)
