@@ -303,3 +303,22 @@ def test_preflight_check_counts_next_to_the_paper(tiny, tmp_path):
                 "| val | day-light-fog | 1 | 543 |", "| val | day-snow | 2 | 1,281 |"):
         assert row in result.report
     assert "static 1, turning 1, unlabelled 1" in result.report
+
+
+def test_datamodule_serves_dense_batches(tiny, tmp_path):
+    """A training batch holds the velocity targets; a val batch the GT at the rectified size."""
+    with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
+        cfg = compose("train", overrides=[
+            "dataset=dense", f"paths.root_dir={tmp_path}", f"dataset.root={tiny.root}",
+            "dataset.reader.history_range=[-2,2]", "data.num_workers=0", "data.batch_size=2",
+            "data.eval_batch_size=2", "dataset.height=64", "dataset.width=128", "mixing=none"])
+    datamodule = instantiate(cfg.data)
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.train_dataloader()))
+    assert batch[keys.IMAGE_INPUT].shape == (2, 3, 64, 128)
+    assert batch[keys.K][0, 0, 0] == pytest.approx(2355.722801 / SCALE * 128 / WIDTH, rel=1e-5)
+    speed = batch[keys.POSE_GT][1][:, :3, 3].norm(dim=1)
+    assert speed.tolist() == pytest.approx([36.6 / 3.6 / 10.0] * 2, rel=1e-5)
+    val = next(iter(datamodule.val_dataloader()))
+    assert val[keys.DEPTH_GT].shape == (2, 1, HEIGHT, WIDTH)
+    assert list(val[keys.CONDITION]) == [DAY_CLEAR, DAY_LIGHT_FOG]
