@@ -106,6 +106,8 @@ CASES = [
     ("md4all.data", ["stats", "nosuchkey=1"], "nosuchkey"),
     ("md4all.data", ["synthetic", "--out", "{tmp}", "--preset", "tiny"], "{tmp}"),
     ("md4all.bench", ["nosuchkey=1"], "nosuchkey"),  # bench takes no paths, only overrides
+    ("md4all.translation.boreas", ["--root", "{missing}", "--tags", "{missing}", "--out", "{tmp}"],
+     MISSING),
 ]
 # One case per entry point, where the error comes before any heavy work.
 FAST = [
@@ -121,6 +123,8 @@ FAST = [
     ("md4all.experiments", ["list", "nosuchtable"], "nosuchtable"),
     ("md4all.data", ["robotcar", "prepare", "--root", "{missing}"], MISSING),
     ("md4all.bench", ["nosuchkey=1"], "nosuchkey"),
+    ("md4all.translation.boreas", ["--root", "{missing}", "--tags", "{missing}", "--out", "{tmp}"],
+     MISSING),
 ]
 SLOW = [case for case in CASES if case not in FAST]
 # md4all.convert logs that it reads a file outside torch's allow-list with its restricted
