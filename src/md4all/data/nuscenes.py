@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR, FRAME_CONDITIONS
@@ -37,6 +36,7 @@ from md4all.data.nuscenes_index import (
     normalize_version,
     resolve_dataroot,
 )
+from md4all.data.reader import SampleListReader
 from md4all.geometry.camera import scale_intrinsics
 from md4all.io import read_image, read_lidar_bin, write_json_atomic
 
@@ -106,7 +106,7 @@ def _file_stamps(paths: Iterable[Path]) -> dict[str, list[int]]:
 # --------------------------------------------------------------------------------------------
 
 
-class NuScenesDepth(torch.utils.data.Dataset):
+class NuScenesDepth(SampleListReader):
     """nuScenes CAM_FRONT key frames with temporal context, K, pose GT and LiDAR depth GT.
 
     ``__getitem__`` returns the raw item (before ``transform``), keys from :mod:`md4all.data.keys`:
@@ -252,13 +252,6 @@ class NuScenesDepth(torch.utils.data.Dataset):
             stats["dropped_context"],
             list(self.frame_ids),
         )
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def conditions_of_items(self) -> list[str]:
-        """The condition of every item, in index order (no file access)."""
-        return [r["condition"] for r in self.samples]
 
     def translated_path(self, i: int, condition: str) -> Path:
         """Where the ``condition`` translation of item ``i``'s key frame lives (spec §2.9)."""

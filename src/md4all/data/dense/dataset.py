@@ -27,11 +27,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR, DENSE_CONDITIONS
 from md4all.data.dense import formats, lidar
+from md4all.data.reader import SampleListReader
 from md4all.io import read_image, read_lidar_bin
 
 log = logging.getLogger(__name__)
@@ -40,7 +40,7 @@ SPLITS = ("train", "val", "test")
 TARGETS = ("keyframe", "clip")
 
 
-class DenseDepth(torch.utils.data.Dataset):
+class DenseDepth(SampleListReader):
     """DENSE left-camera frames with context, K, speed-derived pose GT and LiDAR depth GT.
 
     Args:
@@ -176,13 +176,6 @@ class DenseDepth(torch.utils.data.Dataset):
             if abs(steering) > max_steering_deg:
                 return "turning", {}
         return "", {"id": sample_id, "condition": condition, "speed_kmh": speed}
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def conditions_of_items(self) -> list[str]:
-        """The condition of every item, in index order (no file access)."""
-        return [s["condition"] for s in self.samples]
 
     @property
     def dataroot(self) -> Path:

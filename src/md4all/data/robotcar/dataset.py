@@ -32,11 +32,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from md4all.data import keys
 from md4all.data.conditions import DAY_CLEAR, NIGHT_CLEAR
 from md4all.data.image_cache import ResizedImageCache
+from md4all.data.reader import SampleListReader
 from md4all.data.robotcar import camera, formats, laser, prepare
 from md4all.geometry.camera import scale_intrinsics
 from md4all.io import read_image
@@ -62,7 +62,7 @@ def read_filter(path: Path) -> set[int]:
         raise formats.RobotCarFormatError(f"{path}: expected one timestamp per line") from None
 
 
-class RobotCarDepth(torch.utils.data.Dataset):
+class RobotCarDepth(SampleListReader):
     """RobotCar stereo-left frames with context, K, pose GT and LMS-front depth GT.
 
     Args:
@@ -176,13 +176,6 @@ class RobotCarDepth(torch.utils.data.Dataset):
                 f"missing pose ground truth {path}: run `python -m md4all.data robotcar prepare`"
             ) from None
         return {int(r["timestamp"]): r for r in records}
-
-    def __len__(self) -> int:
-        return len(self.samples)
-
-    def conditions_of_items(self) -> list[str]:
-        """The condition of every item, in index order (no file access)."""
-        return [s["condition"] for s in self.samples]
 
     @property
     def dataroot(self) -> Path:
