@@ -161,8 +161,8 @@ def test_table1_smoke_runs_every_row_with_both_family_files(family_files, tiny_w
     assert "(missing)" not in report
     # every training gets the files; the evaluations (networks from the checkpoint) do not
     assert result.stdout.count(args) >= len(load_tables()["table1"].our_rows)
-    assert all(args not in line for line in result.stdout.splitlines()
-               if "md4all.evaluate " in line)
+    evaluations = [line for line in result.stdout.splitlines() if "md4all.evaluate " in line]
+    assert evaluations and all(args not in line for line in evaluations)
     # and a swapped pair of files stops the first row before any work, naming the key and file
     swapped = (f"weights.resnet18={family_files['efficientnet_b5_ap']} "
                f"weights.efficientnet_b5_ap={family_files['resnet18']}")
