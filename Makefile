@@ -11,7 +11,7 @@ STAMP_NOW := $(shell date +%Y-%m-%d_%H-%M-%S)
 DEMO_DIR ?= outputs/demo/$(STAMP_NOW)
 PYTEST_ARGS ?=
 
-.PHONY: help install demo bench-synthetic bench-synthetic-dense test test-slow lint bench bench-gpu clean-venv
+.PHONY: help install demo bench-synthetic bench-synthetic-dense translate-synthetic bench-synthetic-gan test test-slow lint bench bench-gpu clean-venv
 
 help: ## Show this help.
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z0-9_-]+:.*## / {printf "  \033[36m%-12s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
@@ -53,6 +53,42 @@ bench-synthetic-dense: install ## Train the day baseline and md4all-DD dT(fs) on
 			split=val hydra.run.dir=$(DENSE_BENCH_DIR)/$$run-val || exit 1; done
 	$(PY) -m md4all.report compare baseline=$(DENSE_BENCH_DIR)/baseline-val \
 		md4all-DD=$(DENSE_BENCH_DIR)/dd-val --out $(DENSE_BENCH_DIR)/table.md
+
+TRANSLATE_DIR ?= outputs/translate-synthetic/$(STAMP_NOW)
+translate-synthetic: install ## Train md4all's own ForkGAN (night, rain) and CycleGAN (night) on the synthetic world (~40 min on 2 cores), translate its frames into translated/<condition>-<gan>/, score them against paired truth; rerun with the same TRANSLATE_DIR to resume.
+	$(PY) -m md4all.translation.recipe --out $(TRANSLATE_DIR) $(ARGS)
+
+# The GAN table on the synthetic world: md4all-DD fed md4all's own translations, with the budget of
+# bench-synthetic. BENCH_FROM: a finished `make bench-synthetic` folder (its baseline is the
+# teacher; its baseline and renderer-translation DD rows join the table); empty: run it here first.
+GAN_BENCH_DIR ?= outputs/bench-synthetic-gan/$(STAMP_NOW)
+BENCH_FROM ?=
+GAN_TRANSLATE_DIR ?= $(GAN_BENCH_DIR)/translators
+GAN_BENCH := $(if $(BENCH_FROM),$(BENCH_FROM),$(GAN_BENCH_DIR)/bench)
+GAN_RUNS := dd-forkgan gan-forkgan gan-cyclegan gan-degraded-forkgan
+GAN_ARGS_dd-forkgan := ablation=A14 mixing.conditions=[night-forkgan,rain-forkgan]
+GAN_ARGS_gan-forkgan := ablation=gan_forkgan mixing.conditions=[night-forkgan]
+GAN_ARGS_gan-cyclegan := ablation=gan_cyclegan
+GAN_ARGS_gan-degraded-forkgan := ablation=gan_degraded_forkgan mixing.conditions=[night-forkgan]
+# One row: train unless its folder exists (a rerun continues with the rows still missing), evaluate.
+define gan_run
+	test -d $(GAN_BENCH_DIR)/$(1) || $(PY) -m md4all.train $(GAN_ARGS_$(1)) dataset=synthetic \
+		teacher=$(GAN_BENCH)/baseline hydra.run.dir=$(GAN_BENCH_DIR)/$(1)
+	test -d $(GAN_BENCH_DIR)/$(1)-val || $(PY) -m md4all.evaluate checkpoint=$(GAN_BENCH_DIR)/$(1) \
+		dataset=synthetic split=val hydra.run.dir=$(GAN_BENCH_DIR)/$(1)-val
+
+endef
+bench-synthetic-gan: install ## The GAN table on the synthetic world: md4all-DD on md4all's own ForkGAN / CycleGAN / degraded-ForkGAN translations beside the renderer's (~65 min + translate-synthetic [+ bench-synthetic]).
+	$(if $(BENCH_FROM),test -f $(BENCH_FROM)/baseline/checkpoints/last.ckpt || { echo "BENCH_FROM=$(BENCH_FROM): no baseline/checkpoints/last.ckpt (expected a make bench-synthetic folder)"; exit 2; },$(MAKE) bench-synthetic BENCH_DIR=$(GAN_BENCH))
+	$(PY) -m md4all.translation.recipe --out $(GAN_TRANSLATE_DIR)
+	$(foreach run,$(GAN_RUNS),$(call gan_run,$(run)))
+	$(PY) -m md4all.report compare baseline=$(GAN_BENCH)/baseline-val \
+		"md4all-DD dT(nr), renderer"=$(GAN_BENCH)/dd-val \
+		"md4all-DD dT(nr), own ForkGAN"=$(GAN_BENCH_DIR)/dd-forkgan-val \
+		"DD dT(n) w/ ForkGAN"=$(GAN_BENCH_DIR)/gan-forkgan-val \
+		"DD dT(n) w/ CycleGAN"=$(GAN_BENCH_DIR)/gan-cyclegan-val \
+		"DD dT(n) w/ degraded ForkGAN"=$(GAN_BENCH_DIR)/gan-degraded-forkgan-val \
+		--out $(GAN_BENCH_DIR)/table.md
 
 test: install ## Run the test suite (fast tests; < 15 min on 2 cores).
 	OMP_NUM_THREADS=2 $(PY) -m pytest -q $(PYTEST_ARGS)

@@ -35,8 +35,15 @@ AUTHORS_NIGHT_RAIN_ORDER: dict[str, float] = {"rain": 0.5, "night": 0.33}
 
 
 def translated_label(condition: str) -> str:
-    """``night`` -> ``night-translated``; an unknown name ``c`` -> ``c-translated``."""
-    return TRANSLATED_LABELS.get(condition, f"{condition}-translated")
+    """``night`` -> ``night-translated``; a variant ``<known>-<suffix>`` keeps the known label's
+    time of day (``rain-forkgan`` -> ``day-rain-forkgan-translated``, ``night-cyclegan`` ->
+    ``night-cyclegan-translated``); any other name ``c`` -> ``c-translated``."""
+    if condition in TRANSLATED_LABELS:
+        return TRANSLATED_LABELS[condition]
+    known, _, suffix = condition.partition("-")
+    if suffix and known in TRANSLATED_LABELS:
+        return TRANSLATED_LABELS[known].removesuffix("-translated") + f"-{suffix}-translated"
+    return f"{condition}-translated"
 
 
 def translated_path(dataroot: str | Path, condition: str, filename: str) -> Path:

@@ -181,7 +181,8 @@ def evaluate_pairs(world: Path, translations: Sequence[tuple[str, str]] | None =
         world: the world root (holding ``world.json``).
         translations: ``(folder name under translated/, target condition)`` pairs; ``None``:
             the world's own translations (``night``, ``rain`` or ``fog``, ``snow``).
-        limit: at most this many translated key frames, evenly spread (``None``: all).
+        limit: at most this many translated key frames, evenly spread among those every
+            translation has (md4all.translate skips static frames) (``None``: all).
         progress: show a progress bar.
 
     Returns:
@@ -203,9 +204,12 @@ def evaluate_pairs(world: Path, translations: Sequence[tuple[str, str]] | None =
             found = sorted(p.name for p in (dataroot / "translated").glob("*") if p.is_dir())
             raise FileNotFoundError(f"{folder}: no such translation folder (found: {found})")
         by_condition.setdefault(condition, []).append(name)
-    keys = translated_key_frames(world, config)
+    names = [name for names in by_condition.values() for name in names]
+    keys = [frame for frame in translated_key_frames(world, config)
+            if all(translated_path(dataroot, name, frame.filename).is_file() for name in names)]
     if not keys:
-        raise ValueError(f"{world}: the world has no translated day-clear training frames")
+        raise ValueError(f"{world}: no day-clear training key frame has a translation in every "
+                         f"one of {names}")
     frames = [keys[i] for i in spread(len(keys), limit)]
     renderer = PairedRenderer(config)
     truths: dict[str, list[dict[str, Any]]] = {c: [] for c in by_condition}

@@ -196,3 +196,28 @@ def test_the_cli_writes_the_table_and_refuses_to_overwrite(
                  "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "translated/night-nosuch: no such translation folder" in err
+
+
+def test_frames_some_translation_lacks_are_left_out(tiny_world: Path, tmp_path: Path) -> None:
+    """md4all.translate skips static frames: only frames every translation has are scored."""
+    import shutil
+
+    world = shutil.copytree(tiny_world, tmp_path / "world")
+    config = world_config(world)
+    keys = translated_key_frames(world, config)
+    night = world / "trainval" / "translated" / "night"
+    partial = world / "trainval" / "translated" / "night-partial"
+    for frame in keys[::2]:
+        (partial / frame.filename).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(night / frame.filename, partial / frame.filename)
+    both = evaluate_pairs(world, [("night", NIGHT_CLEAR), ("night-partial", NIGHT_CLEAR)],
+                          limit=None, progress=False)
+    assert both["frames"] == len(keys[::2]) < len(keys)
+    rows = both["conditions"][NIGHT_CLEAR]["rows"]
+    assert rows["night"] == rows["night-partial"]  # the same files on the same frames
+    assert evaluate_pairs(world, [("night", NIGHT_CLEAR)], limit=None,
+                          progress=False)["frames"] == len(keys)
+    for frame in keys[::2]:
+        (partial / frame.filename).unlink()
+    with pytest.raises(ValueError, match="no day-clear training key frame has a translation"):
+        evaluate_pairs(world, [("night-partial", NIGHT_CLEAR)], progress=False)

@@ -1,0 +1,16 @@
+# The CPU-sized ForkGAN of the synthetic world (128x64 frames, `make translate-synthetic`):
+# ForkGAN's losses, weights and optimiser unchanged; ngf/ndf 16, 6 residual blocks, 2-scale
+# 3-layer PatchGANs, a 2-layer domain classifier (64-px images), 3 + 2 epochs (constant lr, then
+# linear decay). About 26 min for 839 day-clear frames at batch 4 on one core of an AMD EPYC.
+defaults:
+  - forkgan
+  - _self_
+module:
+  ngf: 16
+  n_blocks: 6
+  ndf: 16
+  disc_layers: 3
+  disc_scales: 2
+  classifier_layers: 2
+  n_epochs: 3
+  n_epochs_decay: 2
