@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable
@@ -41,6 +42,29 @@ class PointCloudReadError(OSError):
         self.path = Path(path)
         self.reason = reason
         super().__init__(f"cannot read point cloud {self.path}: {reason}")
+
+
+class VideoReadError(OSError):
+    """OpenCV cannot open a video file (the message names it)."""
+
+
+def video_header(path: str | Path) -> tuple[int | None, float | None]:
+    """OpenCV's frame count and fps of a video (``CAP_PROP_FRAME_COUNT`` / ``CAP_PROP_FPS``;
+    None when the container does not say).
+
+    Raises:
+        VideoReadError: OpenCV cannot open the file.
+    """
+    capture = cv2.VideoCapture(str(path))
+    try:
+        if not capture.isOpened():
+            raise VideoReadError(f"{path}: OpenCV cannot open this video (expected an mp4 / "
+                                 "mov / mkv / avi file its FFmpeg can decode)")
+        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+        fps = float(capture.get(cv2.CAP_PROP_FPS))
+    finally:
+        capture.release()
+    return (count if count > 0 else None), (fps if math.isfinite(fps) and fps > 0 else None)
 
 
 def _truncation_reason(data: bytes) -> str | None:

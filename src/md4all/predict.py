@@ -52,7 +52,6 @@ from tqdm import tqdm
 
 from md4all import runs
 from md4all.cli import entry_point
-from md4all.data.drives.formats import video_header
 from md4all.data.transforms import resize_image
 from md4all.deploy.model import (
     CONDITIONS,
@@ -63,7 +62,7 @@ from md4all.deploy.model import (
     load_depth_net,
 )
 from md4all.deploy.runtime import EXPORTED_SUFFIXES, load_exported
-from md4all.io import read_image, write_bytes_atomic
+from md4all.io import VideoReadError, read_image, video_header, write_bytes_atomic
 from md4all.viz.colormap import COLORMAPS, colorize_depth, colorize_disparity
 from md4all.viz.video import DepthVideo
 
@@ -160,16 +159,6 @@ class Frame:
     source: Source
 
 
-def video_frame_count(path: Path) -> int | None:
-    """OpenCV's frame count of a video (None when unknown)."""
-    capture = cv2.VideoCapture(str(path))
-    try:
-        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) if capture.isOpened() else 0
-    finally:
-        capture.release()
-    return count if count > 0 else None
-
-
 def iter_frames(sources: Sequence[Source], every: int = 1, max_frames: int | None = None,
                 wanted: Callable[[Source, Path], bool] | None = None) -> Iterator[Frame]:
     """The frames of every source in order: one per image, ``index % every == 0`` of videos
@@ -212,7 +201,10 @@ def count_frames(sources: Sequence[Source], every: int, max_frames: int | None) 
         if not source.is_video:
             total += 1
             continue
-        count = video_frame_count(source.path)
+        try:
+            count = video_header(source.path)[0]
+        except VideoReadError:  # iter_frames reports it
+            return None
         if count is None:
             return None
         taken = (count + every - 1) // every

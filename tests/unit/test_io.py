@@ -151,3 +151,19 @@ def test_write_npy_atomic_round_trip_and_no_pickles(tmp_path) -> None:
     assert [p.name for p in (tmp_path / "a").iterdir()] == ["x.npy"]  # no temporary left
     with pytest.raises(ValueError):
         write_npy_atomic(tmp_path / "o.npy", np.array([{"a": 1}], dtype=object))
+
+
+def test_video_header_known_values_and_unreadable_file(tmp_path: Path) -> None:
+    from md4all.io import VideoReadError, video_header
+
+    path = tmp_path / "clip.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 12.0, (32, 16))
+    for level in (0, 100, 200):
+        writer.write(np.full((16, 32, 3), level, np.uint8))
+    writer.release()
+    count, fps = video_header(path)
+    assert count == 3 and fps == pytest.approx(12.0)
+    bad = tmp_path / "notes.mp4"
+    bad.write_text("not a video")
+    with pytest.raises(VideoReadError, match="notes.mp4: OpenCV cannot open this video"):
+        video_header(bad)

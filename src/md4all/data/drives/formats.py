@@ -22,7 +22,8 @@ import numpy as np
 import yaml
 
 from md4all.data.conditions import DENSE_CONDITIONS, FRAME_CONDITIONS
-from md4all.io import ImageReadError, read_image
+from md4all.io import ImageReadError, VideoReadError, read_image
+from md4all.io import video_header as read_video_header
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi")
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -152,22 +153,11 @@ def read_timestamps(path: Path, count: int | None) -> np.ndarray:
 
 
 def video_header(path: Path) -> tuple[int | None, float | None]:
-    """OpenCV's frame count and fps of a video (``CAP_PROP_FRAME_COUNT`` / ``CAP_PROP_FPS``;
-    None when unknown).
-
-    Raises:
-        DrivesFormatError: OpenCV cannot open the video.
-    """
-    capture = cv2.VideoCapture(str(path))
+    """:func:`md4all.io.video_header`, a :class:`DrivesFormatError` when OpenCV cannot open it."""
     try:
-        if not capture.isOpened():
-            raise DrivesFormatError(f"{path}: OpenCV cannot open this video (expected an "
-                                    f"mp4 / mov / mkv / avi file its FFmpeg can decode)")
-        count = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
-        fps = float(capture.get(cv2.CAP_PROP_FPS))
-    finally:
-        capture.release()
-    return (count if count > 0 else None), (fps if math.isfinite(fps) and fps > 0 else None)
+        return read_video_header(path)
+    except VideoReadError as error:
+        raise DrivesFormatError(str(error)) from error
 
 
 def video_frame_count(path: Path) -> int | None:
