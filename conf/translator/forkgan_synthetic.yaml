@@ -2,6 +2,10 @@
 # ForkGAN's losses, weights and optimiser unchanged; ngf/ndf 16, 6 residual blocks, 2-scale
 # 3-layer PatchGANs, a 2-layer domain classifier (64-px images), 3 + 2 epochs (constant lr, then
 # linear decay). About 26 min for 839 day-clear frames at batch 4 on one core of an AMD EPYC.
+# Instance norm (ForkGAN's original choice) instead of the port's demodulated convs: with
+# norm none, after 2 of these epochs the translations still had no scene structure (blobs; the
+# sample grid of outputs/translate-synthetic/run0-norm-none), while CycleGAN with instance norm
+# had it after one.
 defaults:
   - forkgan
   - _self_
@@ -12,5 +16,6 @@ module:
   disc_layers: 3
   disc_scales: 2
   classifier_layers: 2
+  norm: instance
   n_epochs: 3
   n_epochs_decay: 2
