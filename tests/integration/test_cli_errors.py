@@ -36,7 +36,7 @@ from md4all.config import conf_dir
 from md4all.predict import PredictError
 
 HYDRA = ("md4all.train", "md4all.evaluate", "md4all.evaluate_artifacts", "md4all.translate",
-         "md4all.translation.train")
+         "md4all.translation.train", "md4all.translation.domains")
 
 
 class _RunsCode:
@@ -112,6 +112,9 @@ CASES = [
     ("md4all.translation.boreas", ["--root", "{missing}", "--tags", "{missing}", "--out", "{tmp}"],
      MISSING),
     ("md4all.translation.quality", ["--world", "{missing}"], MISSING),
+    ("md4all.translation.domains", [], "domains.out"),
+    ("md4all.translation.recipe", ["--out", "{tmp}/recipe", "--job", "forkgan:dusk"],
+     "forkgan:dusk"),
 ]
 # One case per entry point, where the error comes before any heavy work.
 FAST = [
@@ -130,6 +133,9 @@ FAST = [
     ("md4all.translation.boreas", ["--root", "{missing}", "--tags", "{missing}", "--out", "{tmp}"],
      MISSING),
     ("md4all.translation.quality", ["--world", "{missing}"], MISSING),
+    ("md4all.translation.domains", [], "domains.out"),
+    ("md4all.translation.recipe", ["--out", "{tmp}/recipe", "--job", "forkgan:dusk"],
+     "forkgan:dusk"),
 ]
 SLOW = [case for case in CASES if case not in FAST]
 # md4all.convert logs that it reads a file outside torch's allow-list with its restricted

@@ -79,13 +79,3 @@ def test_retrained_translators_do_not_overwrite_translations_unless_asked(
                            "--quality-frames", "0", "--overwrite-translations")
     assert code == 0, output
     assert read_manifest(folder)["identity"] != manifest["identity"]
-
-
-@pytest.mark.parametrize("args, message", [
-    (["--job", "forkgan:dusk"], "--job 'forkgan:dusk': expected <translator>:<condition>"),
-])
-def test_bad_jobs_are_one_line_errors(tmp_path: Path, args: list[str], message: str) -> None:
-    result = run_module("md4all.translation.recipe", "--out", str(tmp_path / "r"), *args,
-                        cwd=tmp_path)
-    assert result.returncode == 2 and message in result.stderr
-    assert result.stderr.count("\n") == 1 and not (tmp_path / "r").exists()

@@ -73,6 +73,7 @@ def write_domain_lists(factory: Callable[..., Dataset], groups: Mapping[str, Seq
 def domain_lists(cfg: DictConfig) -> dict[str, int]:
     """Write the lists ``cfg.domains`` describes; returns group -> number of images."""
     options = cfg.domains
+    out = Path(options.out)  # a missing domains.out fails before any data is touched
     datamodule = instantiate(cfg.data)
     factory = datamodule.factories.get(options.split)
     if factory is None:
@@ -80,7 +81,7 @@ def domain_lists(cfg: DictConfig) -> dict[str, int]:
                          "(domains.split)")
     datamodule.prepare_data()  # e.g. generate the synthetic world on first use
     groups = OmegaConf.to_container(options.groups, resolve=True)
-    return write_domain_lists(factory, groups, Path(options.out), bool(options.overwrite))
+    return write_domain_lists(factory, groups, out, bool(options.overwrite))
 
 
 @hydra_entry_point("md4all.translation.domains", "domains")
