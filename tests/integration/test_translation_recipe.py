@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from helpers import run_module
+from md4all.io import read_image
 from md4all.translation.batch import read_manifest
 
 
@@ -44,6 +45,8 @@ def test_the_recipe_end_to_end(tiny_world: Path, tmp_path: Path) -> None:
     assert {p: p.read_bytes() for p in renderer_night} == before  # the renderer's are untouched
     table = (out / "quality.md").read_text()
     assert "| night-clear | night-forkgan |" in table and "| night-clear | night |" in table
+    picture = read_image(out / "quality.png")  # 2 frames: source, truth, renderer, ForkGAN
+    assert picture.shape[0] > 2 * 64 and picture.shape[1] > 4 * 128
 
     # A rerun trains nothing, re-translates nothing and keeps the table.
     stamps = {p: p.stat().st_mtime_ns for p in folder.rglob("*.jpg")}

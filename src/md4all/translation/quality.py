@@ -50,8 +50,10 @@ from md4all.data.synthetic.paired import (
     translated_key_frames,
     world_config,
 )
+from md4all.data.synthetic.world import WorldConfig
 from md4all.data.synthetic.writer import DATAROOT
 from md4all.io import read_image, write_bytes_atomic
+from md4all.viz.figures import save_depth_grid
 
 log = logging.getLogger(__name__)
 
@@ -173,22 +175,10 @@ def spread(n: int, limit: int | None) -> list[int]:
     return sorted({round(v) for v in np.linspace(0, n - 1, limit)})
 
 
-def evaluate_pairs(world: Path, translations: Sequence[tuple[str, str]] | None = None,
-                   limit: int | None = 64, progress: bool = True) -> dict[str, Any]:
-    """Score translations of a synthetic world against the re-rendered truth.
-
-    Args:
-        world: the world root (holding ``world.json``).
-        translations: ``(folder name under translated/, target condition)`` pairs; ``None``:
-            the world's own translations (``night``, ``rain`` or ``fog``, ``snow``).
-        limit: at most this many translated key frames, evenly spread among those every
-            translation has (md4all.translate skips static frames) (``None``: all).
-        progress: show a progress bar.
-
-    Returns:
-        ``{"world", "frames", "conditions": {condition: {"truth": {mean, std},
-        "rows": {"day-clear source" | name: averaged metrics}}}}``.
-    """
+def _plan(world: Path, translations: Sequence[tuple[str, str]] | None
+          ) -> tuple[WorldConfig, Path, dict[str, list[str]], list[Frame]]:
+    """The world's config, dataroot, condition -> translation names, and the translated key
+    frames every named translation has."""
     world = Path(world)
     config = world_config(world)
     dataroot = world / DATAROOT
@@ -210,6 +200,26 @@ def evaluate_pairs(world: Path, translations: Sequence[tuple[str, str]] | None =
     if not keys:
         raise ValueError(f"{world}: no day-clear training key frame has a translation in every "
                          f"one of {names}")
+    return config, dataroot, by_condition, keys
+
+
+def evaluate_pairs(world: Path, translations: Sequence[tuple[str, str]] | None = None,
+                   limit: int | None = 64, progress: bool = True) -> dict[str, Any]:
+    """Score translations of a synthetic world against the re-rendered truth.
+
+    Args:
+        world: the world root (holding ``world.json``).
+        translations: ``(folder name under translated/, target condition)`` pairs; ``None``:
+            the world's own translations (``night``, ``rain`` or ``fog``, ``snow``).
+        limit: at most this many translated key frames, evenly spread among those every
+            translation has (md4all.translate skips static frames) (``None``: all).
+        progress: show a progress bar.
+
+    Returns:
+        ``{"world", "frames", "conditions": {condition: {"truth": {mean, std},
+        "rows": {"day-clear source" | name: averaged metrics}}}}``.
+    """
+    config, dataroot, by_condition, keys = _plan(world, translations)
     frames = [keys[i] for i in spread(len(keys), limit)]
     renderer = PairedRenderer(config)
     truths: dict[str, list[dict[str, Any]]] = {c: [] for c in by_condition}
@@ -229,6 +239,27 @@ def evaluate_pairs(world: Path, translations: Sequence[tuple[str, str]] | None =
             "conditions": {c: {"truth": average(truths[c]),
                                "rows": {k: average(v) for k, v in rows.items()}}
                            for c, rows in scores.items()}}
+
+
+def comparison_rows(world: Path, translations: Sequence[tuple[str, str]] | None = None,
+                    frames: int = 4) -> tuple[list[list[np.ndarray]], list[str], list[str]]:
+    """Picture rows of ``frames`` evenly spread key frames: the day-clear source, then per
+    condition its truth and each translation (``[H,W,3]`` uint8 panels), with the row labels
+    (frame file stems) and column labels, for :func:`md4all.viz.figures.save_depth_grid`."""
+    config, dataroot, by_condition, keys = _plan(world, translations)
+    renderer = PairedRenderer(config)
+    columns = ["day-clear source"]
+    for condition, names in by_condition.items():
+        columns += [f"{condition} truth", *names]
+    rows, labels = [], []
+    for frame in (keys[i] for i in spread(len(keys), frames)):
+        row = [read_image(dataroot / frame.filename)]
+        for condition, names in by_condition.items():
+            truth = renderer.render(frame, condition)
+            row += [truth, *(_translation(dataroot, n, frame, truth.shape) for n in names)]
+        rows.append(row)
+        labels.append(f"{frame.scene.name} #{frame.index}")
+    return rows, labels, columns
 
 
 def _translation(dataroot: Path, name: str, frame: Frame, shape: tuple[int, ...]) -> np.ndarray:
@@ -314,9 +345,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="translated key frames, evenly spread (0: all; default 64)")
     parser.add_argument("--out", type=Path, default=None,
                         help="write the table here (.md) and the numbers beside it (.json)")
+    parser.add_argument("--grid", type=Path, default=None,
+                        help="also write a picture (.png) of 4 frames: source, truth, translations")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     targets = outputs(args.out) if args.out is not None else None
+    if args.grid is not None and (args.grid.suffix.lower() != ".png" or args.grid.exists()):
+        raise (FileExistsError if args.grid.exists() else ValueError)(
+            f"--grid {args.grid}: expected a new .png file (refusing to overwrite)")
     translations = (None if args.translation is None
                     else [_parse_translation(t) for t in args.translation])
     result = evaluate_pairs(args.world, translations, args.limit or None,
@@ -328,6 +364,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         text = json.dumps(_json_ready(result), indent=1, allow_nan=False) + "\n"
         write_bytes_atomic(targets[1], text.encode(), overwrite=False)
         log.info("wrote %s and %s", *targets)
+    if args.grid is not None:
+        save_depth_grid(args.grid, *comparison_rows(args.world, translations))
+        log.info("wrote %s", args.grid)
     return 0
 
 

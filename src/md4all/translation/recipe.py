@@ -23,7 +23,8 @@ continues an interrupted recipe:
    ``night-cyclegan``), next to the renderer's ``night/`` and ``rain/``, never over them;
    existing outputs of the same generator are kept, another generator's folder is refused.
 4. **Quality** against paired ground truth (:mod:`md4all.translation.quality`, synthetic worlds
-   only) in ``<out>/quality.md`` (kept when present).
+   only) in ``<out>/quality.md`` (+ ``quality.json`` and the picture ``quality.png``; kept when
+   present).
 
 Each step's log is ``<out>/logs/<step>.log``.
 """
@@ -261,7 +262,8 @@ def run_recipe(out: Path, jobs: Sequence[Job], *, preset: str = "synthetic",
         args = [arg for name in [*renderer, *names] for arg in ("--translation", name)]
         codes = _run({"quality": _command(
             "md4all.translation.quality", "--world", str(world), *args, "--limit",
-            str(quality_frames), "--out", str(quality), "--no-progress")}, logs, threads)
+            str(quality_frames), "--out", str(quality), "--grid",
+            str(quality.with_suffix(".png")), "--no-progress")}, logs, threads)
         _failed(codes, logs, "the quality table")
     return finished
 

@@ -180,9 +180,12 @@ def test_the_renderers_translation_beats_the_source_against_the_truth(tiny_world
 def test_the_cli_writes_the_table_and_refuses_to_overwrite(
         tiny_world: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "quality.md"
+    grid = tmp_path / "quality.png"
     args = ["--world", str(tiny_world), "--translation", "night", "--limit", "1",
-            "--no-progress", "--out", str(out)]
+            "--no-progress", "--out", str(out), "--grid", str(grid)]
     assert main(args) == 0
+    picture = np.asarray(Image.open(grid))  # 4 frames x (source, night-clear truth, night)
+    assert picture.shape[0] >= 4 * 64 and picture.shape[1] >= 3 * 128
     table = out.read_text()
     assert table in capsys.readouterr().out
     assert "| night-clear | night |" in table and f"| night-clear | {SOURCE_ROW} |" in table
@@ -192,6 +195,10 @@ def test_the_cli_writes_the_table_and_refuses_to_overwrite(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{out} exists; refusing to overwrite" in err
     assert out.read_text() == table
+    out.unlink()
+    out.with_suffix(".json").unlink()
+    assert main(args) == 2  # the picture is never overwritten either
+    assert "--grid" in capsys.readouterr().err and not out.exists()
     assert main(["--world", str(tiny_world), "--translation", "night-nosuch", "--limit", "1",
                  "--no-progress"]) == 2
     err = capsys.readouterr().err
