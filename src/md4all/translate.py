@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from md4all.cli import hydra_entry_point
 from md4all.runs import resolve_device
-from md4all.translation.batch import translate_split
+from md4all.translation.batch import prepared_split, translate_split
 from md4all.translation.translators import (
     GENERATOR_KEYS,
     GeneratorTranslator,
@@ -105,12 +105,7 @@ def _translate(cfg: DictConfig, options: DictConfig) -> dict[str, Any]:
     if not name:
         raise ValueError("this generator does not record which condition it produces: name the "
                          "output folder with translate.name=night (or rain, ...)")
-    datamodule = instantiate(cfg.data)
-    factory = datamodule.factories.get(options.split)
-    if factory is None:
-        raise ValueError(f"dataset={cfg.dataset.name} defines no '{options.split}' split "
-                         "(translate.split)")
-    datamodule.prepare_data()  # e.g. generate the synthetic world on first use
+    factory = prepared_split(cfg, options.split, "translate.split")
     info = {"name": cfg.dataset.name, "split": options.split,
             "config": OmegaConf.to_container(cfg.data[options.split], resolve=True)}
     manifest = translate_split(

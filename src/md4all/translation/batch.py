@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig
 from PIL import Image
 from torch.utils.data import DataLoader, Dataset, Subset
 from tqdm import tqdm
@@ -90,6 +92,21 @@ def collate_frames(items: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Concatenate the frames of several items."""
     return {"images": torch.cat([it["images"] for it in items]),
             "names": [n for it in items for n in it["names"]]}
+
+
+def prepared_split(cfg: DictConfig, split: str, key: str) -> Callable[..., Dataset]:
+    """The reader factory of the dataset config's ``split`` (``cfg.data``), its data prepared
+    (e.g. the synthetic world generated on first use).
+
+    Raises:
+        ValueError: the dataset defines no such split (naming the config ``key``).
+    """
+    datamodule = instantiate(cfg.data)
+    factory = datamodule.factories.get(split)
+    if factory is None:
+        raise ValueError(f"dataset={cfg.dataset.name} defines no '{split}' split ({key})")
+    datamodule.prepare_data()
+    return factory
 
 
 def dataset_root(dataset: Dataset) -> Path:

@@ -17,13 +17,12 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
-from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import Dataset
 
 from md4all.cli import hydra_entry_point
 from md4all.io import write_bytes_atomic
-from md4all.translation.batch import dataset_root, frame_filenames
+from md4all.translation.batch import dataset_root, frame_filenames, prepared_split
 
 log = logging.getLogger(__name__)
 
@@ -74,12 +73,7 @@ def domain_lists(cfg: DictConfig) -> dict[str, int]:
     """Write the lists ``cfg.domains`` describes; returns group -> number of images."""
     options = cfg.domains
     out = Path(options.out)  # a missing domains.out fails before any data is touched
-    datamodule = instantiate(cfg.data)
-    factory = datamodule.factories.get(options.split)
-    if factory is None:
-        raise ValueError(f"dataset={cfg.dataset.name} defines no '{options.split}' split "
-                         "(domains.split)")
-    datamodule.prepare_data()  # e.g. generate the synthetic world on first use
+    factory = prepared_split(cfg, options.split, "domains.split")
     groups = OmegaConf.to_container(options.groups, resolve=True)
     return write_domain_lists(factory, groups, out, bool(options.overwrite))
 
