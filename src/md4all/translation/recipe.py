@@ -254,8 +254,8 @@ def run_recipe(out: Path, jobs: Sequence[Job], *, preset: str = "synthetic",
         _failed(codes, logs, f"translating with {job.name}")
 
     quality = out / "quality.md"
-    world = dataset_root(overrides)
-    if quality_frames and not quality.exists() and (world / WORLD_INFO).is_file():
+    world = dataset_root(overrides) if quality_frames and not quality.exists() else None
+    if world is not None and (world / WORLD_INFO).is_file():
         names = [f"{job.translation}={TARGET_CONDITIONS[job.condition]}" for job in jobs]
         renderer = [f"{c}={TARGET_CONDITIONS[c]}" for c in sorted({job.condition for job in jobs})
                     if (world / DATAROOT / "translated" / c).is_dir()]
