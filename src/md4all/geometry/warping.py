@@ -10,6 +10,7 @@ path to the reference.
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from kornia.geometry.conversions import normalize_pixel_coordinates
 from kornia.geometry.depth import depth_to_3d_v2
@@ -123,3 +124,88 @@ def warp_image(
     return F.grid_sample(
         image, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True
     )
+
+
+def splat_depth(depth: Tensor, T: Tensor, K: Tensor, inv_K: Tensor, eps: float = 1e-3) -> Tensor:
+    """Forward-warp (splat) a source view's depth into a target view.
+
+    Every source pixel with depth > 0 is back-projected, moved by ``T`` and projected with
+    ``K``; it lands on the nearest target pixel, where the nearest surface wins (z-buffer:
+    ``scatter_reduce(..., "amin")``, so the result does not depend on the order of the points).
+    Points behind the camera (``z <= eps``) or outside the image are dropped.
+
+    Args:
+        depth: ``[B,1,H,W]`` source depth (z), metres; 0 = no depth.
+        T: ``[B,4,4]`` pose source camera -> target camera.
+        K, inv_K: ``[B,4,4]`` intrinsics of both views and their inverse.
+        eps: smallest target depth kept.
+
+    Returns:
+        ``[B,1,H,W]`` target-camera depth of the splatted points, 0 where none landed (holes:
+        disocclusions, the image border, magnified surfaces).
+
+    Example:
+        >>> K = torch.tensor([[[2.0, 0, 1.5, 0], [0, 2.0, 1.0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]])
+        >>> moved = torch.eye(4)[None].clone(); moved[0, 2, 3] = 1.0  # 1 m further away
+        >>> splat_depth(torch.full((1, 1, 3, 4), 2.0), moved, K, torch.linalg.inv(K))[0, 0, 1, 1]
+        tensor(3.)
+    """
+    if depth.dim() != 4 or depth.shape[1] != 1:
+        raise ValueError(f"depth must be [B,1,H,W], got {list(depth.shape)}")
+    batch, _, height, width = depth.shape
+    count = height * width
+    camera_points = (K @ T)[:, :3, :] @ backproject(depth, inv_K)  # [B,3,N]
+    z = camera_points[:, 2]
+    safe_z = z.clamp_min(eps)
+    col = torch.round(camera_points[:, 0] / safe_z)
+    row = torch.round(camera_points[:, 1] / safe_z)
+    keep = ((z > eps) & (depth.reshape(batch, count) > 0) & (col >= 0) & (col <= width - 1)
+            & (row >= 0) & (row <= height - 1))
+    # Dropped points go to an extra bin past the image, cut off below.
+    index = torch.where(keep, row * width + col, torch.full_like(col, count)).long()
+    target = torch.full((batch, count + 1), float("inf"), dtype=depth.dtype, device=depth.device)
+    target.scatter_reduce_(1, index, torch.where(keep, z, torch.full_like(z, float("inf"))),
+                           reduce="amin")
+    target = target[:, :count]
+    target = torch.where(torch.isinf(target), torch.zeros_like(target), target)
+    return target.reshape(batch, 1, height, width)
+
+
+def resample_depth(depth_ref: Tensor, depth_key: Tensor, T: Tensor, K: Tensor,
+                   inv_K: Tensor) -> tuple[Tensor, Tensor]:
+    """A reference view's depth seen from the key view, dense (inverse warping).
+
+    Each key pixel is back-projected with ``depth_key``, moved into the reference camera by
+    ``T`` and projected; ``depth_ref`` is sampled there (bilinear), the reference point on that
+    ray is moved back into the key camera and its z returned. Where ``depth_key`` and
+    ``depth_ref`` describe the same static surface, the result equals ``depth_key``; occlusions,
+    moving objects and disagreeing estimates show as differences.
+
+    Args:
+        depth_ref: ``[B,1,H,W]`` reference-view depth (e.g. the previous frame's), metres.
+        depth_key: ``[B,1,H,W]`` key-view depth that finds the correspondences.
+        T: ``[B,4,4]`` pose key camera -> reference camera.
+        K, inv_K: ``[B,4,4]`` intrinsics and inverse.
+
+    Returns:
+        ``(depth [B,1,H,W], valid [B,1,H,W] bool)``: the key-camera depth of the reference
+        estimate and where it exists (inside the reference image, in front of both cameras).
+    """
+    if depth_ref.shape != depth_key.shape or depth_key.dim() != 4 or depth_key.shape[1] != 1:
+        raise ValueError(f"depth_ref and depth_key must both be [B,1,H,W], got "
+                         f"{list(depth_ref.shape)} and {list(depth_key.shape)}")
+    batch, _, height, width = depth_key.shape
+    in_ref = (K @ T)[:, :3, :] @ backproject(depth_key, inv_K)  # [B,3,N] rows z*(u, v, 1)
+    z_ref = in_ref[:, 2:3]
+    pixels = in_ref[:, :2] / z_ref.clamp_min(1e-6)  # [B,2,N]
+    grid = normalize_pixel_coordinates(pixels.transpose(1, 2).reshape(batch, height, width, 2),
+                                       height, width)
+    sampled = F.grid_sample(depth_ref, grid, mode="bilinear", padding_mode="border",
+                            align_corners=True).reshape(batch, 1, height * width)
+    rays = inv_K[:, :3, :3] @ torch.cat([pixels, torch.ones_like(z_ref)], dim=1)
+    points_ref = torch.cat([rays * sampled, torch.ones_like(sampled)], dim=1)  # [B,4,N]
+    in_key = torch.linalg.inv(T)[:, 2:3, :] @ points_ref  # [B,1,N] z in the key camera
+    inside = (grid.abs() <= 1 + 1e-4).all(dim=-1).reshape(batch, 1, height * width)
+    valid = inside & (z_ref > 1e-6) & (sampled > 0) & (in_key > 1e-6)
+    depth = torch.where(valid, in_key, torch.zeros_like(in_key))
+    return depth.reshape(batch, 1, height, width), valid.reshape(batch, 1, height, width)
