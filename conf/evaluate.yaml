@@ -40,3 +40,13 @@ eval:
   normalization: null
   # Modes printed per cap (all modes are written to metrics.json).
   print_modes: [raw, pp, med, pp_med]
+  # Temporal consistency (md4all.eval.sequences): stream the split's frame sequences through
+  # the pose-guided fusion of md4all.temporal and write temporal.md/json, per-frame vs fused
+  # depth with TCE and flicker per condition (datasets whose items know their previous frame).
+  temporal: false
+  fusion:
+    prior_weight: 0.6       # the previous depth's weight where depth and colour agree
+    depth_tolerance: 0.15   # relative depth disagreement at which that weight falls to 1/e
+    photo_tolerance: 0.1    # mean abs RGB error (0..1) at which it falls to 1/e
+  # The fusion's pose net: null = the checkpoint's own, else its DD teacher's.
+  pose_checkpoint: null

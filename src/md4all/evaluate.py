@@ -8,6 +8,12 @@ valid GT pixel under a cap are skipped and counted. Writes ``metrics.json`` (key
 ``{mode}/{cap}m/{group}/{metric}``, ``.../count``, ``{mode}/{cap}m/skipped``, plus the short
 ``{group}/{metric}`` / ``{group}/{metric}_med`` keys of the dataset cap), ``metrics.csv`` and
 ``metrics.md`` into the run folder, and prints the Markdown tables.
+
+``eval.temporal=true`` also streams the split's frame sequences through the pose-guided fusion
+of :mod:`md4all.temporal` and writes ``temporal.json`` / ``temporal.md``: per-frame and fused
+depth side by side, with the temporal consistency error and the flicker of
+:mod:`md4all.eval.sequences` (the pose net: ``eval.pose_checkpoint``, else the checkpoint's own,
+else its DD teacher's).
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from pathlib import Path
 
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from torch import nn
 from torch.utils.data import Dataset
 
 from md4all.checkpoint_io import validate_checkpoint
@@ -30,9 +37,11 @@ from md4all.eval.evaluator import ProtocolEvaluator
 from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
 from md4all.eval.results import CHECKPOINT_RECORD, headline_keys, protocol_table, write_metrics
+from md4all.eval.sequences import evaluate_sequences, temporal_table, write_temporal
 from md4all.io import write_bytes_atomic
 from md4all.methods.build import CHECKPOINT_CHOICES, load_module, resolve_checkpoint
 from md4all.runs import claim_run_dir, is_launched_rank
+from md4all.temporal import FusionOptions
 
 log = logging.getLogger(__name__)
 
@@ -129,6 +138,50 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
         print(f"\n## best single constant depth per condition ({cfg.split})\n")
         print(constant_depth_table(datamodule.dataset(cfg.split), min_depth, dataset_cap))
     print(f"\nwritten: {json_path} (+ metrics.csv, metrics.md)")
+    if cfg.eval.get("temporal"):
+        evaluate_temporal(cfg, module, run_dir)
+    return results
+
+
+def fusion_pose_net(module: nn.Module, pose_checkpoint: str | None) -> nn.Module:
+    """The pose net of the temporal fusion: ``eval.pose_checkpoint``'s, else the evaluated
+    method's own, else its DD teacher's (a DD student has no pose net), in eval mode.
+
+    Raises:
+        ValueError: none of them has a pose net (names ``eval.pose_checkpoint``).
+    """
+    sources = [pose_checkpoint] if pose_checkpoint else []
+    if not sources and getattr(module, "pose_net", None) is not None:
+        return module.pose_net.eval()
+    if not sources and getattr(module, "teacher_path", None):
+        sources = [module.teacher_path]
+    for source in sources:
+        pose_net = getattr(load_module(resolve_checkpoint(source)), "pose_net", None)
+        if pose_net is not None:
+            log.info("temporal fusion: the pose net of %s", source)
+            return pose_net.eval()
+    raise ValueError("eval.temporal needs a pose net: the checkpoint has none"
+                     + (f" and neither has {sources[0]}" if sources else "")
+                     + "; set eval.pose_checkpoint=<a baseline/AD run folder or .ckpt>")
+
+
+def evaluate_temporal(cfg: DictConfig, module: nn.Module, run_dir: Path) -> dict:
+    """``eval.temporal``: per-frame vs fused depth over the split's sequences; writes
+    ``temporal.json`` / ``temporal.md`` and returns the results."""
+    pose_net = fusion_pose_net(module, cfg.eval.get("pose_checkpoint"))
+    data = cfg.data.copy()
+    data[cfg.split].frame_ids = [0, -1]
+    datamodule = instantiate(data)
+    datamodule.prepare_data()
+    fusion = FusionOptions(**OmegaConf.to_container(cfg.eval.fusion, resolve=True))
+    results = evaluate_sequences(module.eval(), pose_net, datamodule.dataset(cfg.split), fusion,
+                                 min_depth=float(cfg.dataset.eval.min_depth),
+                                 max_depth=float(cfg.dataset.eval.max_depth))
+    title = (f"## {cfg.dataset.name} {cfg.split}: per-frame vs fused depth "
+             f"(prior_weight {fusion.prior_weight}, depth_tolerance {fusion.depth_tolerance}, "
+             f"photo_tolerance {fusion.photo_tolerance})")
+    json_path, _ = write_temporal(run_dir, results, title)
+    print(f"\n{title}\n\n{temporal_table(results)}\nwritten: {json_path} (+ temporal.md)")
     return results
 
 

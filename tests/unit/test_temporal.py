@@ -1,0 +1,141 @@
+"""md4all.temporal: the pose-guided fusion and the streaming API."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from md4all.geometry.pose import invert_pose
+from md4all.temporal import FusionOptions, TemporalDepth, fuse_depth
+
+H, W = 16, 24
+K = torch.tensor([[20.0, 0, (W - 1) / 2, 0], [0, 20.0, (H - 1) / 2, 0], [0, 0, 1, 0],
+                  [0, 0, 0, 1]])
+IDENTITY = lambda earlier, later: torch.eye(4)[None]  # noqa: E731  a static camera
+TRUSTING = FusionOptions(prior_weight=0.5, depth_tolerance=1e6, photo_tolerance=1e6)
+
+
+def texture(seed: int = 0) -> torch.Tensor:
+    return torch.rand(1, 3, H, W, generator=torch.Generator().manual_seed(seed))
+
+
+def replay(depths: list[torch.Tensor]):
+    """A depth_fn that returns the given depth maps in turn."""
+    frames = iter(depths)
+    return lambda image: next(frames)
+
+
+class TestFuseDepth:
+    def test_agreeing_static_frames_average_in_log_depth(self) -> None:
+        image = texture()
+        depth, prev = torch.full((1, 1, H, W), 4.0), torch.full((1, 1, H, W), 9.0)
+        fused, weight = fuse_depth(depth, image, prev, image, torch.eye(4)[None], K[None],
+                                   torch.linalg.inv(K)[None], TRUSTING)
+        assert torch.allclose(weight, torch.full_like(weight, 0.5))
+        assert torch.allclose(fused, torch.full_like(fused, 6.0))  # sqrt(4 * 9)
+
+    def test_disagreement_and_photometric_error_lower_the_weight(self) -> None:
+        image = texture()
+        depth = torch.full((1, 1, H, W), 10.0)
+        options = FusionOptions(prior_weight=0.8, depth_tolerance=0.1, photo_tolerance=0.1)
+        inv_K = torch.linalg.inv(K)[None]
+        _, same = fuse_depth(depth, image, depth, image, torch.eye(4)[None], K[None], inv_K,
+                             options)
+        _, far = fuse_depth(depth, image, depth * 1.1, image, torch.eye(4)[None], K[None], inv_K,
+                            options)
+        _, dark = fuse_depth(depth, image, depth, image * 0.5, torch.eye(4)[None], K[None],
+                             inv_K, options)
+        assert torch.allclose(same, torch.full_like(same, 0.8))
+        assert torch.allclose(far, torch.full_like(far, 0.8 * math.exp(-1.0)), atol=1e-5)
+        photo = (image * 0.5 - image).abs().mean(dim=1, keepdim=True)
+        assert torch.allclose(dark, 0.8 * torch.exp(-(photo / 0.1) ** 2), atol=1e-6)
+
+    def test_options_are_checked(self) -> None:
+        with pytest.raises(ValueError, match="prior_weight"):
+            FusionOptions(prior_weight=1.0)
+        with pytest.raises(ValueError, match="depth_tolerance"):
+            FusionOptions(depth_tolerance=0.0)
+
+
+class TestTemporalDepth:
+    def test_a_static_camera_is_a_recursive_filter(self) -> None:
+        depths = [torch.full((1, 1, H, W), v) for v in (8.0, 2.0, 4.0)]
+        stream = TemporalDepth(replay(depths), IDENTITY, K, TRUSTING)
+        image = texture()
+        outs = [stream.step(image[0]) for _ in depths]
+        assert torch.equal(outs[0], depths[0]) and stream.per_frame is depths[2]
+        assert torch.allclose(outs[1], torch.full_like(outs[1], 4.0))  # sqrt(8 * 2)
+        assert torch.allclose(outs[2], torch.full_like(outs[2], 4.0))  # sqrt(4 * 4)
+
+    def test_forward_motion_carries_the_depth_by_the_pose(self) -> None:
+        # a wall at 10 m then 9 m: the camera moved 1 m forward; a pose net that knows it
+        forward = torch.eye(4)[None].clone()
+        forward[0, 2, 3] = -1.0  # earlier camera -> later camera
+        depths = [torch.full((1, 1, H, W), 10.0), torch.full((1, 1, H, W), 9.0)]
+        stream = TemporalDepth(replay(depths), lambda earlier, later: forward, K, TRUSTING)
+        stream.step(texture()[0])
+        fused = stream.step(texture()[0])
+        inside = stream.weight > 0
+        assert inside[0, 0, H // 2, W // 2]
+        assert torch.allclose(fused[inside], torch.full_like(fused[inside], 9.0))
+
+    def test_a_moving_object_falls_back_to_the_current_frame(self) -> None:
+        background = texture(1)
+        depth0, depth1 = torch.full((1, 1, H, W), 20.0), torch.full((1, 1, H, W), 20.0)
+        image0, image1 = background.clone(), background.clone()
+        depth0[..., 4:10, 2:8], image0[..., 4:10, 2:8] = 5.0, 1.0  # a white box at 5 m ...
+        depth1[..., 4:10, 12:18], image1[..., 4:10, 12:18] = 5.0, 1.0  # ... that moved right
+        noisy1 = depth1 * (1 + 0.05 * torch.randn(1, 1, H, W, generator=torch.Generator()
+                                                  .manual_seed(3)))
+        options = FusionOptions(prior_weight=0.6, depth_tolerance=0.15, photo_tolerance=0.1)
+        stream = TemporalDepth(replay([depth0, noisy1]), IDENTITY, K, options)
+        stream.step(image0[0])
+        fused = stream.step(image1[0])
+        moved = torch.zeros(1, 1, H, W, dtype=torch.bool)
+        moved[..., 4:10, 2:8] = moved[..., 4:10, 12:18] = True
+        assert stream.weight[moved].max() < 1e-3
+        assert torch.allclose(fused[moved], noisy1[moved], rtol=1e-3)
+        # elsewhere the static background is fused: closer to the truth than the noisy frame
+        static = ~moved
+        assert (fused[static] - 20).abs().mean() < 0.8 * (noisy1[static] - 20).abs().mean()
+
+    def test_a_gap_in_time_restarts_the_stream(self) -> None:
+        depths = [torch.full((1, 1, H, W), v) for v in (8.0, 2.0, 3.0)]
+        stream = TemporalDepth(replay(depths), IDENTITY, K, TRUSTING, max_gap=0.15)
+        image = texture()[0]
+        stream.step(image, timestamp=0.0)
+        assert not torch.equal(stream.step(image, timestamp=0.1), depths[1])
+        assert torch.equal(stream.step(image, timestamp=0.5), depths[2])  # a dropped frame
+        assert stream.weight is None
+
+    def test_the_pose_is_asked_in_time_order_and_inverted(self, monkeypatch) -> None:
+        calls = []
+
+        def pose_fn(earlier: torch.Tensor, later: torch.Tensor) -> torch.Tensor:
+            calls.append((earlier, later))
+            T = torch.eye(4)[None].clone()
+            T[0, 0, 3] = 0.5
+            return T
+
+        first, second = texture(1), texture(2)
+        seen = {}
+
+        def spy_fuse(*args, **kwargs):
+            seen["T"] = args[4]
+            return args[0], torch.zeros_like(args[0])
+
+        stream = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0), pose_fn, K)
+        stream.step(first[0])
+        monkeypatch.setattr("md4all.temporal.fuse_depth", spy_fuse)
+        stream.step(second[0])
+        assert torch.equal(calls[0][0], first) and torch.equal(calls[0][1], second)
+        assert torch.allclose(seen["T"], invert_pose(pose_fn(first, second)))
+
+    def test_bad_inputs(self) -> None:
+        with pytest.raises(ValueError, match="K must be"):
+            TemporalDepth(lambda x: x, IDENTITY, torch.eye(2))
+        stream = TemporalDepth(lambda x: x, IDENTITY, K)
+        with pytest.raises(ValueError, match="frame must be"):
+            stream.step(torch.rand(2, 3, H, W))
