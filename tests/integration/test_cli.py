@@ -100,3 +100,24 @@ def test_last_ckpt_is_the_end_of_training(tiny_world: Path, tmp_path: Path) -> N
     assert out.returncode == 0, out.stderr[-3000:]
     last = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
     assert last["global_step"] == 12
+
+
+def test_evaluate_temporal_writes_per_frame_and_fused(trained_run: Path, tiny_world: Path) -> None:
+    eval_dir = trained_run.parent / "evaluate-temporal"
+    out = run_module("md4all.evaluate", f"checkpoint={trained_run}", "dataset=synthetic", *FAST,
+                     f"paths.data_dir={tiny_world.parents[1]}", "split=val", "eval.temporal=true",
+                     "eval.flip=false", "eval.print_modes=[raw,med]",
+                     f"hydra.run.dir={eval_dir}", cwd=trained_run.parent)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    results = json.loads((eval_dir / "temporal.json").read_text())
+    for name in ("per-frame", "fused"):
+        for group in ("day-clear", "night", "day-rain", "night-rain"):
+            assert results[name][f"{group}/pairs"] > 0
+            assert 0.0 <= results[name][f"{group}/tce"] < 10.0
+            # the tiny world's previous frames are sweeps (key_stride 2), as in nuScenes: no
+            # dense GT for them, so no floor or flicker
+            assert results[name][f"{group}/gt_pairs"] == 0
+            assert f"{group}/flicker" not in results[name]
+        assert results[name]["fps"] > 0
+    table = (eval_dir / "temporal.md").read_text()
+    assert "| night | fused |" in table and "TCE ratio" in table

@@ -2,13 +2,15 @@
 
 ``python -m md4all.evaluate checkpoint=RUN eval.temporal=true`` reads the split with frame ids
 ``[0, -1]``: every item then knows its previous camera frame and the ground-truth pose to it.
-Items whose previous frame is the preceding item's key frame form one *sequence* (a scene's
-consecutive frames); each sequence is streamed through :class:`md4all.temporal.TemporalDepth`
-in time order. Both predictions, the per-frame one and the fused one, are scored on the same
-frames with the depth metrics (sparse LiDAR GT, as in the tables) and the temporal metrics of
-:mod:`md4all.eval.temporal` (the dense GT depth, where the dataset has it, gives their floor,
-the co-visibility mask and the flicker). The first frame of a scene has no previous frame and
-is not an item here.
+Items whose previous frame is the preceding item's key frame form one *run* (a scene's
+consecutive key frames, as in the synthetic world); each run is streamed through
+:class:`md4all.temporal.TemporalDepth` in time order, starting from its first item's previous
+frame (a sweep between nuScenes' 2 Hz key frames: every key frame is then a run of its own, a
+two-frame stream). Both predictions, per-frame and fused, are scored on the same key frames
+with the depth metrics (sparse LiDAR GT, as in the tables) and, for every (previous, key) pair,
+the temporal metrics of :mod:`md4all.eval.temporal`; the dense GT depth of both frames, where
+the dataset has it (the synthetic world), gives their floor, the co-visibility mask and the
+flicker. The first frame of a scene has no previous frame and is not scored.
 """
 
 from __future__ import annotations
@@ -77,6 +79,15 @@ def dense_depth(item: Mapping[str, Any], fid: int, size: tuple[int, int]) -> Ten
     return depth
 
 
+def _streamed(stream: TemporalDepth, image: Tensor, seconds: dict[str, float]
+              ) -> dict[str, Tensor | None]:
+    """One step of ``stream``, timed into ``seconds["fused"]``: both predictions."""
+    start = time.perf_counter()
+    fused = stream.step(image)
+    seconds["fused"] += time.perf_counter() - start
+    return {"per-frame": stream.per_frame, "fused": fused}
+
+
 def pose_fn_of(pose_net: nn.Module, condition: str) -> Callable[[Tensor, Tensor], Tensor]:
     """``(earlier, later) -> [1,4,4]`` of a :class:`md4all.models.pose.PoseNet` for one
     condition (:data:`md4all.temporal.PoseFn`)."""
@@ -116,37 +127,35 @@ def evaluate_sequences(method: nn.Module, pose_net: nn.Module, dataset: Any,
         seconds["per-frame"] += time.perf_counter() - start
         return depth
 
+    frames = 0
     for run in runs:
         stream: TemporalDepth | None = None
         previous: dict[str, Tensor | None] = {}
         for i in run:
             item = dataset[i]
             condition = item[keys.CONDITION]
-            image = item[keys.IMAGE][0][None]
-            if stream is None:
+            if stream is None:  # a new run starts from its first item's previous frame
                 stream = TemporalDepth(lambda x, c=condition: timed_depth(x, c),
                                        pose_fn_of(pose_net, condition), item[keys.K], options)
-            start = time.perf_counter()
-            fused = stream.step(image)
-            seconds["fused"] += time.perf_counter() - start
-            current = {"per-frame": stream.per_frame, "fused": fused}
-            size = tuple(fused.shape[-2:])
-            current["gt"] = dense_depth(item, 0, size)
-            if not previous:  # the run's first item: its previous frame is not an item
-                previous = {name: None for name in PREDICTIONS}
-                previous["gt"] = dense_depth(item, -1, size)
+                previous = _streamed(stream, item[keys.IMAGE][-1][None], seconds)
+                previous["gt"] = dense_depth(item, -1, tuple(previous["fused"].shape[-2:]))
+                frames += 1
+            current = _streamed(stream, item[keys.IMAGE][0][None], seconds)
+            current["gt"] = dense_depth(item, 0, tuple(current["fused"].shape[-2:]))
+            frames += 1
+            with_gt = previous["gt"] is not None and current["gt"] is not None
             T = invert_pose(item[keys.POSE_GT][-1][None])  # previous camera -> current camera
             K, inv_K = item[keys.K][None], item[keys.INV_K][None]
             for name in PREDICTIONS:
                 depth_metrics[name].update(current[name], item[keys.DEPTH_GT][None], [condition])
-                if previous[name] is not None:
-                    temporal[name].update(previous[name], current[name], T, K, inv_K,
-                                          [condition], gt_prev=previous["gt"], gt=current["gt"])
+                temporal[name].update(previous[name], current[name], T, K, inv_K, [condition],
+                                      gt_prev=previous["gt"] if with_gt else None,
+                                      gt=current["gt"] if with_gt else None)
             previous = current
             bar.update()
     bar.close()
     return {name: {**depth_metrics[name].compute(), **temporal[name].compute(),
-                   "fps": len(dataset) / seconds[name] if seconds[name] else float("nan")}
+                   "fps": frames / seconds[name] if seconds[name] else float("nan")}
             for name in PREDICTIONS}
 
 

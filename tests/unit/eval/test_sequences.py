@@ -79,9 +79,10 @@ def test_fusion_steadies_a_flickering_net(tmp_path: Path) -> None:
     per_frame, fused = results["per-frame"], results["fused"]
     # every frame is 10 % off: abs_rel 0.1 per frame
     assert per_frame["night/abs_rel"] == pytest.approx(0.1)
-    assert per_frame["night/pairs"] == 3 and per_frame["day-clear/pairs"] == 2  # 7 frames, 2 runs
-    # per frame, consecutive maps differ by 11/9 or 9/11: TCE = mean(2/9, 2/11)
-    assert per_frame["night/tce"] == pytest.approx((2 / 9 + 2 / 11 + 2 / 9) / 3, rel=1e-6)
+    # each run starts from its first item's previous frame: a pair per scored frame
+    assert per_frame["night/pairs"] == 4 and per_frame["day-clear/pairs"] == 3
+    # per frame, consecutive maps differ by 11/9 or 9/11: TCE = mean(2/9, 2/11, 2/9, 2/11)
+    assert per_frame["night/tce"] == pytest.approx((2 / 9 + 2 / 11) / 2, rel=1e-6)
     assert fused["night/tce"] < 0.5 * per_frame["night/tce"]
     # the wall never moves: reality does not change, flicker is undefined
     assert np.isnan(per_frame["night/flicker"])
@@ -96,9 +97,21 @@ def test_the_second_scene_starts_without_the_first_ones_past(tmp_path: Path) -> 
     dataset = StaticScenes(tmp_path)
     trusting = FusionOptions(prior_weight=0.5, depth_tolerance=1e6, photo_tolerance=1e6)
     both = evaluate_sequences(Flickering(), StaticPose(), dataset, trusting, progress=False)
-    dataset.names = dataset.names[4:]  # scene 1 alone; an odd start keeps the 11-9-11 pattern
+    dataset.names = dataset.names[4:]  # scene 1 alone, from the 6th prediction of the pattern
     net = Flickering()
-    net.calls = 4
+    net.calls = 5
     alone = evaluate_sequences(net, StaticPose(), dataset, trusting, progress=False)
     for key in ("day-clear/abs_rel", "day-clear/tce", "day-clear/count"):
         assert alone["fused"][key] == pytest.approx(both["fused"][key], rel=1e-9)
+
+
+def test_the_fusion_pose_net_comes_from_the_checkpoint_or_a_clear_error() -> None:
+    from md4all.evaluate import fusion_pose_net
+
+    with_pose = nn.Module()
+    with_pose.pose_net = StaticPose()
+    assert fusion_pose_net(with_pose, None) is with_pose.pose_net
+    student = nn.Module()  # a DD student without a teacher path: no pose net anywhere
+    student.pose_net, student.teacher_path = None, None
+    with pytest.raises(ValueError, match="eval.pose_checkpoint"):
+        fusion_pose_net(student, None)
