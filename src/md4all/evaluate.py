@@ -39,7 +39,7 @@ from md4all.eval.reference import best_constant_depth
 from md4all.eval.results import CHECKPOINT_RECORD, headline_keys, protocol_table, write_metrics
 from md4all.eval.sequences import evaluate_sequences, temporal_table, write_temporal
 from md4all.io import write_bytes_atomic
-from md4all.methods.build import CHECKPOINT_CHOICES, load_module, resolve_checkpoint
+from md4all.methods.build import CHECKPOINT_CHOICES, load_module, pose_net_of, resolve_checkpoint
 from md4all.runs import claim_run_dir, is_launched_rank
 from md4all.temporal import FusionOptions
 
@@ -143,32 +143,10 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     return results
 
 
-def fusion_pose_net(module: nn.Module, pose_checkpoint: str | None) -> nn.Module:
-    """The pose net of the temporal fusion: ``eval.pose_checkpoint``'s, else the evaluated
-    method's own, else its DD teacher's (a DD student has no pose net), in eval mode.
-
-    Raises:
-        ValueError: none of them has a pose net (names ``eval.pose_checkpoint``).
-    """
-    sources = [pose_checkpoint] if pose_checkpoint else []
-    if not sources and getattr(module, "pose_net", None) is not None:
-        return module.pose_net.eval()
-    if not sources and getattr(module, "teacher_path", None):
-        sources = [module.teacher_path]
-    for source in sources:
-        pose_net = getattr(load_module(resolve_checkpoint(source)), "pose_net", None)
-        if pose_net is not None:
-            log.info("temporal fusion: the pose net of %s", source)
-            return pose_net.eval()
-    raise ValueError("eval.temporal needs a pose net: the checkpoint has none"
-                     + (f" and neither has {sources[0]}" if sources else "")
-                     + "; set eval.pose_checkpoint=<a baseline/AD run folder or .ckpt>")
-
-
 def evaluate_temporal(cfg: DictConfig, module: nn.Module, run_dir: Path) -> dict:
     """``eval.temporal``: per-frame vs fused depth over the split's sequences; writes
     ``temporal.json`` / ``temporal.md`` and returns the results."""
-    pose_net = fusion_pose_net(module, cfg.eval.get("pose_checkpoint"))
+    pose_net = pose_net_of(module, cfg.eval.get("pose_checkpoint"), "eval.pose_checkpoint")
     data = cfg.data.copy()
     data[cfg.split].frame_ids = [0, -1]
     datamodule = instantiate(data)

@@ -29,6 +29,14 @@ it that is renamed when the clip is done, so a killed run leaves no partial vide
 An existing video is kept (with a warning) unless ``--overwrite``; a clip whose video is still to
 be written is predicted in full even where its per-frame files exist (those are kept). MPEG-4
 needs even sizes: an odd last row or column is cut off. Images get no video (a warning).
+
+With ``--temporal --intrinsics FX FY CX CY`` (pixels of the frame after ``--crop``) each frame's
+depth is fused with the previous frame's of the same video or image folder, carried over by the
+pose net of the checkpoint (a DD student: its teacher's; or ``--pose-checkpoint``), as the
+streaming :class:`md4all.temporal.TemporalDepth` does; a gap in the frame numbers (a video's
+index, the last number of an image's name) of more than ``--max-gap`` (default 1.5 x
+``--every``) restarts the fusion. The depth files hold the fused depth; the colour image shows
+input | per-frame | fused. Frames are predicted one at a time, in order.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ import argparse
 import glob
 import io
 import logging
+import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -62,7 +71,9 @@ from md4all.deploy.model import (
     load_depth_net,
 )
 from md4all.deploy.runtime import EXPORTED_SUFFIXES, load_exported
+from md4all.geometry.camera import scale_intrinsics
 from md4all.io import VideoReadError, read_image, video_header, write_bytes_atomic
+from md4all.temporal import DEFAULT_FUSION, FusionOptions, TemporalDepth
 from md4all.viz.colormap import COLORMAPS, colorize_depth, colorize_disparity
 from md4all.viz.video import DepthVideo
 
@@ -341,23 +352,30 @@ def output_paths(out_dir: Path, stem: Path, color_format: str) -> dict[str, Path
 
 
 def color_image(depth: np.ndarray, rgb: np.ndarray, options: OutputOptions,
-                max_depth: float) -> np.ndarray:
+                max_depth: float, per_frame: np.ndarray | None = None) -> np.ndarray:
     """The ``_depth_color`` picture, RGB uint8 ``[H,W,3]`` (``[H,2W,3]`` side by side), of
-    ``depth [H,W]`` metres next to ``rgb [H,W,3]``, the shown input."""
-    if options.color_scale == "fixed":
-        color = colorize_depth(depth, max_depth=max_depth, cmap=options.cmap)
-    else:
-        color = colorize_disparity(1.0 / np.maximum(depth, 1e-6), cmap=options.cmap)
+    ``depth [H,W]`` metres next to ``rgb [H,W,3]``, the shown input; with ``per_frame`` (the
+    unfused depth of ``--temporal``) input | per-frame | fused, ``[H,3W,3]``."""
+
+    def colorize(values: np.ndarray) -> np.ndarray:
+        if options.color_scale == "fixed":
+            return colorize_depth(values, max_depth=max_depth, cmap=options.cmap)
+        return colorize_disparity(1.0 / np.maximum(values, 1e-6), cmap=options.cmap)
+
+    if per_frame is not None:
+        return np.concatenate([rgb, colorize(per_frame), colorize(depth)], axis=1)
+    color = colorize(depth)
     return np.concatenate([rgb, color], axis=1) if options.side_by_side else color
 
 
 def frame_outputs(depth: np.ndarray, rgb: np.ndarray, options: OutputOptions,
-                  max_depth: float) -> tuple[dict[str, bytes], np.ndarray]:
-    """Encoded outputs of one frame (``depth [H,W]`` metres, ``rgb [H,W,3]`` the shown input)
-    and its :func:`color_image`."""
+                  max_depth: float, per_frame: np.ndarray | None = None
+                  ) -> tuple[dict[str, bytes], np.ndarray]:
+    """Encoded outputs of one frame (``depth [H,W]`` metres, ``rgb [H,W,3]`` the shown input,
+    ``per_frame`` the unfused depth of ``--temporal``) and its :func:`color_image`."""
     buffer = io.BytesIO()
     np.save(buffer, depth.astype(np.float32), allow_pickle=False)
-    color = color_image(depth, rgb, options, max_depth)
+    color = color_image(depth, rgb, options, max_depth, per_frame)
     params = [cv2.IMWRITE_JPEG_QUALITY, 95] if options.color_format == "jpg" else []
     return {"npy": buffer.getvalue(),
             "png": _encode(".png", depth_to_millimetres(depth)),
@@ -366,10 +384,11 @@ def frame_outputs(depth: np.ndarray, rgb: np.ndarray, options: OutputOptions,
 
 
 def save_frame(depth: np.ndarray, rgb: np.ndarray, paths: dict[str, Path],
-               options: OutputOptions, max_depth: float) -> np.ndarray:
+               options: OutputOptions, max_depth: float,
+               per_frame: np.ndarray | None = None) -> np.ndarray:
     """Encode and write the outputs of one frame; existing files are kept unless
     ``options.overwrite``. Returns its :func:`color_image` (for the depth video)."""
-    encoded, color = frame_outputs(depth, rgb, options, max_depth)
+    encoded, color = frame_outputs(depth, rgb, options, max_depth, per_frame)
     for key, path in paths.items():
         if options.overwrite or not path.exists():
             write_bytes_atomic(path, encoded[key], overwrite=options.overwrite)
@@ -392,6 +411,71 @@ def _clip_fps(clip: Path) -> float:
     return fps
 
 
+# --------------------------------------------------------------------------- temporal
+@dataclass(frozen=True)
+class TemporalOptions:
+    """``--temporal``: the camera and the fusion.
+
+    Attributes:
+        intrinsics: ``(fx, fy, cx, cy)`` in pixels of the shown frame (after ``--crop``).
+        fusion: the weights of :func:`md4all.temporal.fuse_depth`.
+        max_gap: the largest frame-number step that is fused (``None``: 1.5 x ``--every``).
+        pose_checkpoint: the pose net's checkpoint (``None``: the model's, or its teacher's).
+    """
+
+    intrinsics: tuple[float, float, float, float]
+    fusion: FusionOptions = DEFAULT_FUSION
+    max_gap: float | None = None
+    pose_checkpoint: str | None = None
+
+
+def frame_number(stem: Path) -> int | None:
+    """The last number in a frame's output name (a video's index, ``000123`` of an image), or
+    None: ``Path("clip/000042") -> 42``, ``Path("cam_0007_left") -> 7``."""
+    numbers = re.findall(r"\d+", stem.name)
+    return int(numbers[-1]) if numbers else None
+
+
+def network_intrinsics(intrinsics: Sequence[float], shown: tuple[int, int],
+                       size: tuple[int, int]) -> Tensor:
+    """``[4,4]`` intrinsics at the network ``size`` (H, W) of ``(fx, fy, cx, cy)`` given for the
+    ``shown`` (H, W) frame (the authors' scaling rule, :func:`scale_intrinsics`)."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    K = np.array([[fx, 0, cx, 0], [0, fy, cy, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    K = scale_intrinsics(K, size[1] / shown[1], size[0] / shown[0])
+    return torch.from_numpy(K).float()
+
+
+def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str | None,
+                 device: torch.device) -> Callable[[Tensor, Tensor], Tensor]:
+    """``(earlier, later) -> [1,4,4]`` of the pose net that ``--temporal`` fuses with.
+
+    Raises:
+        PredictError: an exported model (it carries no pose net), no pose net anywhere, or a
+            time-dependent pose net without ``--condition``.
+    """
+    from md4all.methods.build import load_module, pose_net_of
+
+    if Path(model).suffix.lower() in EXPORTED_SUFFIXES and not pose_checkpoint:
+        raise PredictError(f"--temporal needs a pose net: {model} is an exported depth model; "
+                           "pass --pose-checkpoint <the training run folder or .ckpt>")
+    module = load_module(pose_checkpoint or model)
+    try:
+        pose_net = pose_net_of(module, None, "--pose-checkpoint").to(device)
+    except ValueError as error:
+        raise PredictError(str(error)) from error
+    if pose_net.normalizer.mode == "daytime" and condition is None:
+        raise PredictError("--temporal: the pose net normalises by time of day; pass "
+                           "--condition day or --condition night")
+    conditions = [condition or "day"]
+
+    @torch.inference_mode()
+    def pose_fn(earlier: Tensor, later: Tensor) -> Tensor:
+        return pose_net(earlier.to(device), later.to(device), conditions)
+
+    return pose_fn
+
+
 # --------------------------------------------------------------------------- driver
 @dataclass
 class PredictSummary:
@@ -405,8 +489,12 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
             batch_size: int = 8, device: str = "auto", condition: str | None = None,
             input_size: Sequence[int] | None = None, crop: Sequence[int] | None = None,
             every: int = 1, max_frames: int | None = None, threads: int | None = None,
-            options: OutputOptions | None = None, progress: bool = True) -> PredictSummary:
+            options: OutputOptions | None = None, progress: bool = True,
+            temporal: TemporalOptions | None = None) -> PredictSummary:
     """Predict depth for every frame of ``inputs`` into ``out_dir`` (see the module docstring).
+
+    With ``temporal`` each frame is fused with the previous one of its video or image folder
+    (:class:`md4all.temporal.TemporalDepth`, one stream at a time, frames in order).
 
     Returns:
         Counts of frames seen, frames written, frames skipped (outputs existed) and depth videos
@@ -440,6 +528,30 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
                                                  options.overwrite)
     predictor = load_predictor(model, device, condition, input_size, threads)
     height, width = predictor.input_size
+    if temporal is not None:
+        if len(temporal.intrinsics) != 4:
+            raise PredictError(f"--intrinsics takes FX FY CX CY, got {list(temporal.intrinsics)}")
+        pose_fn = load_pose_fn(model, temporal.pose_checkpoint, condition, predictor.device)
+        max_gap = temporal.max_gap if temporal.max_gap is not None else 1.5 * every
+        stream: dict[str, object] = {"sequence": None, "fusion": None}
+
+    def fused_depth(images: Tensor, batch: list, shown: list[np.ndarray]
+                    ) -> tuple[Tensor, list[Tensor]]:
+        """``--temporal``: the frames of ``batch`` through their sequence's stream, in order."""
+        fused, unfused = [], []
+        for index, (_, _, source, stem) in enumerate(batch):
+            sequence = source if source.suffix.lower() in VIDEO_SUFFIXES else source.parent
+            if sequence != stream["sequence"]:
+                K = network_intrinsics(temporal.intrinsics, shown[index].shape[:2],
+                                       (height, width))
+                stream["fusion"] = TemporalDepth(predictor.run, pose_fn, K, temporal.fusion,
+                                                 max_gap)
+                stream["sequence"] = sequence
+            fusion: TemporalDepth = stream["fusion"]  # type: ignore[assignment]
+            fused.append(fusion.step(images[index:index + 1], timestamp=frame_number(stem)))
+            unfused.append(fusion.per_frame.float())
+        return torch.cat(fused), unfused
+
     log.info("model: %s; input %dx%d (HxW); %d sources -> %s", predictor.description, height,
              width, len(sources), out_dir)
     summary = PredictSummary()
@@ -469,23 +581,32 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
     bar = tqdm(total=count_frames(sources, every, max_frames), unit="frame",
                disable=not progress, desc="md4all.predict")
 
-    def flush(batch: list[tuple[np.ndarray, dict[str, Path], Path]],
+    def flush(batch: list[tuple[np.ndarray, dict[str, Path], Path, Path]],
               pool: ThreadPoolExecutor) -> None:
         if not batch:
             return
-        shown = [crop_image(rgb, crop) for rgb, _, _ in batch]
+        shown = [crop_image(rgb, crop) for rgb, _, _, _ in batch]
         network = np.stack([resize_image(rgb, height, width) for rgb in shown])
         images = torch.from_numpy(network).permute(0, 3, 1, 2).float().div_(255.0)
-        depth = predictor.run(images).float()
-        for index, (_, paths, source) in enumerate(batch):
+        if temporal is None:
+            depth, unfused = predictor.run(images).float(), None
+        else:
+            depth, unfused = fused_depth(images, batch, shown)
+        for index, (_, paths, source, _) in enumerate(batch):
             one = depth[index:index + 1]
             rgb = network[index]
+            before = None if unfused is None else unfused[index]
             if options.full_resolution:
                 one = F.interpolate(one, size=shown[index].shape[:2], mode="bilinear",
                                     align_corners=True)
+                if before is not None:
+                    before = F.interpolate(before, size=shown[index].shape[:2], mode="bilinear",
+                                           align_corners=True)
                 rgb = shown[index]
             pending.append((pool.submit(save_frame, one[0, 0].cpu().numpy(), rgb, paths, options,
-                                        predictor.max_depth), source))
+                                        predictor.max_depth,
+                                        None if before is None else before[0, 0].cpu().numpy()),
+                            source))
         summary.written += len(batch)
         bar.update(len(batch))
         batch.clear()
@@ -495,7 +616,10 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
         paths = output_paths(out_dir, stem, options.color_format).values()
         return options.overwrite or source.path in videos or not all(p.exists() for p in paths)
 
-    batch: list[tuple[np.ndarray, dict[str, Path], Path]] = []  # (rgb, outputs, source)
+    # (rgb, outputs, source, stem); --temporal predicts one frame at a time, in order
+    batch: list[tuple[np.ndarray, dict[str, Path], Path, Path]] = []
+    if temporal is not None:
+        batch_size = 1
     try:
         with ThreadPoolExecutor(max_workers=2) as pool:
             for frame in iter_frames(sources, every, max_frames, wanted):
@@ -505,7 +629,7 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
                     bar.update(1)
                     continue
                 batch.append((frame.rgb, output_paths(out_dir, frame.stem, options.color_format),
-                              frame.source.path))
+                              frame.source.path, frame.stem))
                 if len(batch) == batch_size:
                     flush(batch, pool)
             flush(batch, pool)
@@ -557,18 +681,49 @@ def main(argv: list[str] | None = None) -> int:
                              "(mp4v, input fps / --every)")
     parser.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--temporal", action="store_true",
+                        help="fuse each frame with the previous one by the pose net (video depth "
+                             "that holds still; needs --intrinsics)")
+    parser.add_argument("--intrinsics", type=float, nargs=4, metavar=("FX", "FY", "CX", "CY"),
+                        default=None, help="--temporal: the camera, in pixels of the (cropped) "
+                                           "frame")
+    parser.add_argument("--pose-checkpoint", default=None,
+                        help="--temporal: the pose net's checkpoint (default: the model's own, "
+                             "or its DD teacher's)")
+    parser.add_argument("--max-gap", type=float, default=None,
+                        help="--temporal: the largest frame-number step fused (default 1.5 x "
+                             "--every)")
+    defaults = DEFAULT_FUSION
+    parser.add_argument("--prior-weight", type=float, default=defaults.prior_weight,
+                        help="--temporal: the previous depth's weight where depth and colour "
+                             "agree")
+    parser.add_argument("--depth-tolerance", type=float, default=defaults.depth_tolerance,
+                        help="--temporal: relative disagreement at which that weight is 1/e")
+    parser.add_argument("--photo-tolerance", type=float, default=defaults.photo_tolerance,
+                        help="--temporal: mean RGB error (0..1) at which that weight is 1/e")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if (args.height is None) != (args.width is None):
         parser.error("give both --height and --width, or neither")
     options = OutputOptions(args.side_by_side, args.color_format, args.cmap, args.color_scale,
                             args.full_resolution, args.overwrite, args.video_out)
+    temporal = None
+    if args.temporal:
+        if args.intrinsics is None:
+            parser.error("--temporal needs --intrinsics FX FY CX CY (pixels of the frame after "
+                         "--crop)")
+        try:
+            fusion = FusionOptions(args.prior_weight, args.depth_tolerance, args.photo_tolerance)
+        except ValueError as error:
+            parser.error(str(error))
+        temporal = TemporalOptions(tuple(args.intrinsics), fusion, args.max_gap,
+                                   args.pose_checkpoint)
     summary = predict(
         args.model, args.inputs, args.out, batch_size=args.batch_size, device=args.device,
         condition=args.condition,
         input_size=None if args.height is None else (args.height, args.width),
         crop=args.crop, every=args.every, max_frames=args.max_frames, threads=args.threads,
-        options=options, progress=not args.no_progress)
+        options=options, progress=not args.no_progress, temporal=temporal)
     print(f"{summary.written} frames written to {args.out}"
           + (f", {summary.skipped} skipped (outputs exist)" if summary.skipped else "")
           + (f", {summary.videos} depth videos" if options.video_out else ""))

@@ -13,18 +13,25 @@ from hydra import compose, initialize_config_dir
 from helpers import run_module
 from md4all.config import conf_dir
 from md4all.convert import write_checkpoint
+from md4all.data.transforms import resize_image
 from md4all.deploy.export import export
 from md4all.deploy.model import DeployedDepthNet, ExportError, load_depth_net
+from md4all.io import read_image
 from md4all.methods.build import build_module
 from md4all.predict import (
     OutputOptions,
     PredictError,
+    TemporalOptions,
     depth_to_millimetres,
     find_sources,
+    frame_number,
+    load_pose_fn,
     load_predictor,
     main,
+    network_intrinsics,
     predict,
 )
+from md4all.temporal import FusionOptions, TemporalDepth
 from md4all.viz.video import DepthVideo, VideoWriteError
 
 SIZE = (64, 128)  # the checkpoints' training size (H, W)
@@ -341,3 +348,90 @@ def test_cuda_prediction_matches_the_cpu(tmp_path: Path, checkpoint: Path) -> No
         np.testing.assert_allclose(np.load(tmp_path / "gpu" / f"{name}_depth.npy"),
                                    np.load(tmp_path / "cpu" / f"{name}_depth.npy"),
                                    rtol=1e-2, atol=1e-2)  # TF32 convolutions
+
+
+# --------------------------------------------------------------------------- --temporal
+INTRINSICS = (40.0, 40.0, 49.5, 35.5)  # of the 72x100 frames below
+# generous tolerances: the random net's depths disagree a lot, so fusion really happens
+TRUSTING = FusionOptions(prior_weight=0.6, depth_tolerance=5.0, photo_tolerance=5.0)
+
+
+def _frames(folder: Path, numbers: list[int]) -> list[Path]:
+    """A bright band moving right over a grey ramp, frame ``n`` named ``frame_{n:06d}.png``."""
+    folder.mkdir(parents=True)
+    columns = np.arange(100)
+    paths = []
+    for n in numbers:
+        band = np.exp(-0.5 * ((columns - 6.0 * n) / 8.0) ** 2)
+        gray = 30 + 150 * band[None, :] + np.linspace(0, 60, 72)[:, None]
+        path = folder / f"frame_{n:06d}.png"
+        cv2.imwrite(str(path), np.repeat(gray[..., None], 3, axis=2).astype(np.uint8))
+        paths.append(path)
+    return paths
+
+
+def _network_image(path: Path) -> torch.Tensor:
+    rgb = resize_image(read_image(path), *SIZE)
+    return torch.from_numpy(rgb).permute(2, 0, 1)[None].float().div_(255.0)
+
+
+def test_frame_numbers() -> None:
+    assert frame_number(Path("clip/000042")) == 42
+    assert frame_number(Path("cam_0007_left")) == 7
+    assert frame_number(Path("left")) is None
+
+
+def test_fused_outputs_equal_the_streaming_api(tmp_path: Path, checkpoint: Path) -> None:
+    paths = _frames(tmp_path / "seq", [0, 1, 2, 3])
+    out = tmp_path / "out"
+    summary = predict(checkpoint, [tmp_path / "seq"], out, device="cpu", progress=False,
+                      temporal=TemporalOptions(INTRINSICS, TRUSTING))
+    assert summary.written == 4
+    predictor = load_predictor(checkpoint, "cpu")
+    stream = TemporalDepth(predictor.run, load_pose_fn(checkpoint, None, None, predictor.device),
+                           network_intrinsics(INTRINSICS, (72, 100), SIZE), TRUSTING, 1.5)
+    for index, path in enumerate(paths):
+        expected = stream.step(_network_image(path), timestamp=index)
+        written = np.load(out / f"frame_{index:06d}_depth.npy")
+        np.testing.assert_array_equal(written, expected[0, 0].numpy())
+        if index:  # really fused: not the per-frame depth
+            assert not np.allclose(written, stream.per_frame[0, 0].numpy())
+    color = cv2.imread(str(out / "frame_000003_depth_color.png"))
+    assert color.shape == (SIZE[0], 3 * SIZE[1], 3)  # input | per-frame | fused
+
+
+def test_a_missing_frame_restarts_the_fusion(tmp_path: Path, checkpoint: Path) -> None:
+    paths = _frames(tmp_path / "seq", [0, 1, 3])  # frame 2 was dropped
+    out = tmp_path / "out"
+    predict(checkpoint, [tmp_path / "seq"], out, device="cpu", progress=False,
+            temporal=TemporalOptions(INTRINSICS, TRUSTING))
+    predictor = load_predictor(checkpoint, "cpu")
+    per_frame = {n: predictor.run(_network_image(p))[0, 0].numpy()
+                 for n, p in zip((0, 1, 3), paths, strict=True)}
+    assert not np.allclose(np.load(out / "frame_000001_depth.npy"), per_frame[1])
+    np.testing.assert_array_equal(np.load(out / "frame_000003_depth.npy"), per_frame[3])
+
+
+def test_a_video_through_the_entry_point(tmp_path: Path, checkpoint: Path,
+                                         capsys: pytest.CaptureFixture) -> None:
+    video = _moving_video(tmp_path / "clip.mp4", frames=4)
+    out = tmp_path / "out"
+    assert main([str(checkpoint), str(video), "--out", str(out), "--temporal", "--intrinsics",
+                 "30", "30", "31.5", "15.5", "--video-out", "--device", "cpu",
+                 "--no-progress"]) == 0
+    assert "4 frames written" in capsys.readouterr().out
+    capture = cv2.VideoCapture(str(out / "clip_depth.mp4"))
+    ok, frame = capture.read()
+    capture.release()
+    assert ok and frame.shape == (SIZE[0], 3 * SIZE[1], 3)
+
+
+def test_temporal_needs_intrinsics_and_a_pose_net(tmp_path: Path, checkpoint: Path,
+                                                  capsys: pytest.CaptureFixture) -> None:
+    _frames(tmp_path / "seq", [0])
+    with pytest.raises(SystemExit):
+        main([str(checkpoint), str(tmp_path / "seq"), "--out", str(tmp_path / "o"),
+              "--temporal"])
+    assert "--temporal needs --intrinsics" in capsys.readouterr().err
+    with pytest.raises(PredictError, match="--pose-checkpoint"):
+        load_pose_fn(tmp_path / "model.onnx", None, None, torch.device("cpu"))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import logging
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -12,6 +13,9 @@ import lightning as L
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from torch import nn
+
+log = logging.getLogger(__name__)
 
 
 def _plain(config: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
@@ -146,3 +150,27 @@ def load_module(path: str | Path, which: str = "last", **method_overrides: Any
     module = build_module(model_cfg, build["method"], **method_overrides)
     module.load_state_dict(checkpoint["state_dict"], strict=True)
     return module
+
+
+def pose_net_of(module: nn.Module, pose_checkpoint: str | Path | None = None,
+                key: str = "pose_checkpoint") -> nn.Module:
+    """The pose net for temporal fusion (:mod:`md4all.temporal`), in eval mode:
+    ``pose_checkpoint``'s, else ``module``'s own, else its DD teacher's (a DD student has none).
+
+    Raises:
+        ValueError: none of them has a pose net (the message names ``key``, the option that
+            sets ``pose_checkpoint``).
+    """
+    sources = [pose_checkpoint] if pose_checkpoint else []
+    if not sources and getattr(module, "pose_net", None) is not None:
+        return module.pose_net.eval()
+    if not sources and getattr(module, "teacher_path", None):
+        sources = [module.teacher_path]
+    for source in sources:
+        pose_net = getattr(load_module(source), "pose_net", None)
+        if pose_net is not None:
+            log.info("temporal fusion: the pose net of %s", source)
+            return pose_net.eval()
+    raise ValueError("temporal fusion needs a pose net: the checkpoint has none"
+                     + (f" and neither has {sources[0]}" if sources else "")
+                     + f"; set {key}=<a baseline/AD run folder or .ckpt>")

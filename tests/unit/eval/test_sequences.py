@@ -106,12 +106,12 @@ def test_the_second_scene_starts_without_the_first_ones_past(tmp_path: Path) -> 
 
 
 def test_the_fusion_pose_net_comes_from_the_checkpoint_or_a_clear_error() -> None:
-    from md4all.evaluate import fusion_pose_net
+    from md4all.methods.build import pose_net_of
 
     with_pose = nn.Module()
     with_pose.pose_net = StaticPose()
-    assert fusion_pose_net(with_pose, None) is with_pose.pose_net
+    assert pose_net_of(with_pose, None, "eval.pose_checkpoint") is with_pose.pose_net
     student = nn.Module()  # a DD student without a teacher path: no pose net anywhere
     student.pose_net, student.teacher_path = None, None
     with pytest.raises(ValueError, match="eval.pose_checkpoint"):
-        fusion_pose_net(student, None)
+        pose_net_of(student, None, "eval.pose_checkpoint")
