@@ -43,9 +43,7 @@ from __future__ import annotations
 
 import argparse
 import glob
-import io
 import logging
-import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -71,10 +69,17 @@ from md4all.deploy.model import (
     load_depth_net,
 )
 from md4all.deploy.runtime import EXPORTED_SUFFIXES, load_exported
-from md4all.geometry.camera import scale_intrinsics
-from md4all.io import VideoReadError, read_image, video_header, write_bytes_atomic
-from md4all.temporal import DEFAULT_FUSION, FusionOptions, TemporalDepth
-from md4all.viz.colormap import COLORMAPS, colorize_depth, colorize_disparity
+from md4all.deploy.temporal import SequenceFusion, TemporalOptions, load_pose_fn
+from md4all.io import VideoReadError, read_image, video_header
+from md4all.temporal import DEFAULT_FUSION, FusionOptions
+from md4all.viz.colormap import COLORMAPS
+from md4all.viz.depth_outputs import (  # noqa: F401 - depth_to_millimetres: part of the API
+    OutputOptions,
+    depth_to_millimetres,
+    output_paths,
+    save_frame,
+    video_output_path,
+)
 from md4all.viz.video import DepthVideo
 
 log = logging.getLogger(__name__)
@@ -82,7 +87,6 @@ log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg")
 OUTPUT_SUFFIXES = ("_depth.npy", "_depth_mm.png", "_depth_color")
-MM_MAX = 65535  # uint16 PNG range in millimetres
 
 
 class PredictError(ValueError):
@@ -316,91 +320,6 @@ def crop_image(rgb: np.ndarray, crop: Sequence[int] | None) -> np.ndarray:
     return rgb[top:top + height, left:left + width]
 
 
-def depth_to_millimetres(depth: np.ndarray) -> np.ndarray:
-    """Depth (m) -> uint16 millimetres, rounded and clipped to [0, 65535]."""
-    return np.clip(np.rint(depth.astype(np.float64) * 1000.0), 0, MM_MAX).astype(np.uint16)
-
-
-def _encode(suffix: str, image: np.ndarray, params: Sequence[int] = ()) -> bytes:
-    ok, buffer = cv2.imencode(suffix, image, list(params))
-    if not ok:
-        raise PredictError(f"OpenCV cannot encode a {suffix} image")
-    return buffer.tobytes()
-
-
-@dataclass(frozen=True)
-class OutputOptions:
-    """How outputs look: colour ``scale`` "frame" (95th percentile of each frame's inverse
-    depth, the authors' style) or "fixed" (inverse depth over ``[1 m, max_depth]``, stable in
-    videos)."""
-
-    side_by_side: bool = False
-    color_format: str = "png"
-    cmap: str = "magma"
-    color_scale: str = "frame"
-    full_resolution: bool = False
-    overwrite: bool = False
-    video_out: bool = False
-
-
-def output_paths(out_dir: Path, stem: Path, color_format: str) -> dict[str, Path]:
-    """``{"npy", "png", "color"}`` output files of a frame."""
-    base = out_dir / stem
-    return {"npy": base.parent / f"{base.name}_depth.npy",
-            "png": base.parent / f"{base.name}_depth_mm.png",
-            "color": base.parent / f"{base.name}_depth_color.{color_format}"}
-
-
-def color_image(depth: np.ndarray, rgb: np.ndarray, options: OutputOptions,
-                max_depth: float, per_frame: np.ndarray | None = None) -> np.ndarray:
-    """The ``_depth_color`` picture, RGB uint8 ``[H,W,3]`` (``[H,2W,3]`` side by side), of
-    ``depth [H,W]`` metres next to ``rgb [H,W,3]``, the shown input; with ``per_frame`` (the
-    unfused depth of ``--temporal``) input | per-frame | fused, ``[H,3W,3]``."""
-
-    def colorize(values: np.ndarray) -> np.ndarray:
-        if options.color_scale == "fixed":
-            return colorize_depth(values, max_depth=max_depth, cmap=options.cmap)
-        return colorize_disparity(1.0 / np.maximum(values, 1e-6), cmap=options.cmap)
-
-    if per_frame is not None:
-        return np.concatenate([rgb, colorize(per_frame), colorize(depth)], axis=1)
-    color = colorize(depth)
-    return np.concatenate([rgb, color], axis=1) if options.side_by_side else color
-
-
-def frame_outputs(depth: np.ndarray, rgb: np.ndarray, options: OutputOptions,
-                  max_depth: float, per_frame: np.ndarray | None = None
-                  ) -> tuple[dict[str, bytes], np.ndarray]:
-    """Encoded outputs of one frame (``depth [H,W]`` metres, ``rgb [H,W,3]`` the shown input,
-    ``per_frame`` the unfused depth of ``--temporal``) and its :func:`color_image`."""
-    buffer = io.BytesIO()
-    np.save(buffer, depth.astype(np.float32), allow_pickle=False)
-    color = color_image(depth, rgb, options, max_depth, per_frame)
-    params = [cv2.IMWRITE_JPEG_QUALITY, 95] if options.color_format == "jpg" else []
-    return {"npy": buffer.getvalue(),
-            "png": _encode(".png", depth_to_millimetres(depth)),
-            "color": _encode(f".{options.color_format}", cv2.cvtColor(color, cv2.COLOR_RGB2BGR),
-                             params)}, color
-
-
-def save_frame(depth: np.ndarray, rgb: np.ndarray, paths: dict[str, Path],
-               options: OutputOptions, max_depth: float,
-               per_frame: np.ndarray | None = None) -> np.ndarray:
-    """Encode and write the outputs of one frame; existing files are kept unless
-    ``options.overwrite``. Returns its :func:`color_image` (for the depth video)."""
-    encoded, color = frame_outputs(depth, rgb, options, max_depth, per_frame)
-    for key, path in paths.items():
-        if options.overwrite or not path.exists():
-            write_bytes_atomic(path, encoded[key], overwrite=options.overwrite)
-    return color
-
-
-def video_output_path(out_dir: Path, stem: Path) -> Path:
-    """``<out>/<stem>_depth.mp4``: the depth video of the video source with output ``stem``."""
-    base = out_dir / stem
-    return base.parent / f"{base.name}_depth.mp4"
-
-
 def _clip_fps(clip: Path) -> float:
     """The frame rate OpenCV reports for ``clip``; 30 (with a warning) when it reports none."""
     fps = video_header(clip)[1]
@@ -409,71 +328,6 @@ def _clip_fps(clip: Path) -> float:
                     "30 / --every fps", clip)
         return 30.0
     return fps
-
-
-# --------------------------------------------------------------------------- temporal
-@dataclass(frozen=True)
-class TemporalOptions:
-    """``--temporal``: the camera and the fusion.
-
-    Attributes:
-        intrinsics: ``(fx, fy, cx, cy)`` in pixels of the shown frame (after ``--crop``).
-        fusion: the weights of :func:`md4all.temporal.fuse_depth`.
-        max_gap: the largest frame-number step that is fused (``None``: 1.5 x ``--every``).
-        pose_checkpoint: the pose net's checkpoint (``None``: the model's, or its teacher's).
-    """
-
-    intrinsics: tuple[float, float, float, float]
-    fusion: FusionOptions = DEFAULT_FUSION
-    max_gap: float | None = None
-    pose_checkpoint: str | None = None
-
-
-def frame_number(stem: Path) -> int | None:
-    """The last number in a frame's output name (a video's index, ``000123`` of an image), or
-    None: ``Path("clip/000042") -> 42``, ``Path("cam_0007_left") -> 7``."""
-    numbers = re.findall(r"\d+", stem.name)
-    return int(numbers[-1]) if numbers else None
-
-
-def network_intrinsics(intrinsics: Sequence[float], shown: tuple[int, int],
-                       size: tuple[int, int]) -> Tensor:
-    """``[4,4]`` intrinsics at the network ``size`` (H, W) of ``(fx, fy, cx, cy)`` given for the
-    ``shown`` (H, W) frame (the authors' scaling rule, :func:`scale_intrinsics`)."""
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    K = np.array([[fx, 0, cx, 0], [0, fy, cy, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
-    K = scale_intrinsics(K, size[1] / shown[1], size[0] / shown[0])
-    return torch.from_numpy(K).float()
-
-
-def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str | None,
-                 device: torch.device) -> Callable[[Tensor, Tensor], Tensor]:
-    """``(earlier, later) -> [1,4,4]`` of the pose net that ``--temporal`` fuses with.
-
-    Raises:
-        PredictError: an exported model (it carries no pose net), no pose net anywhere, or a
-            time-dependent pose net without ``--condition``.
-    """
-    from md4all.methods.build import load_module, pose_net_of
-
-    if Path(model).suffix.lower() in EXPORTED_SUFFIXES and not pose_checkpoint:
-        raise PredictError(f"--temporal needs a pose net: {model} is an exported depth model; "
-                           "pass --pose-checkpoint <the training run folder or .ckpt>")
-    module = load_module(pose_checkpoint or model)
-    try:
-        pose_net = pose_net_of(module, None, "--pose-checkpoint").to(device)
-    except ValueError as error:
-        raise PredictError(str(error)) from error
-    if pose_net.normalizer.mode == "daytime" and condition is None:
-        raise PredictError("--temporal: the pose net normalises by time of day; pass "
-                           "--condition day or --condition night")
-    conditions = [condition or "day"]
-
-    @torch.inference_mode()
-    def pose_fn(earlier: Tensor, later: Tensor) -> Tensor:
-        return pose_net(earlier.to(device), later.to(device), conditions)
-
-    return pose_fn
 
 
 # --------------------------------------------------------------------------- driver
@@ -528,29 +382,13 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
                                                  options.overwrite)
     predictor = load_predictor(model, device, condition, input_size, threads)
     height, width = predictor.input_size
+    fusion = None
     if temporal is not None:
-        if len(temporal.intrinsics) != 4:
-            raise PredictError(f"--intrinsics takes FX FY CX CY, got {list(temporal.intrinsics)}")
-        pose_fn = load_pose_fn(model, temporal.pose_checkpoint, condition, predictor.device)
-        max_gap = temporal.max_gap if temporal.max_gap is not None else 1.5 * every
-        stream: dict[str, object] = {"sequence": None, "fusion": None}
-
-    def fused_depth(images: Tensor, batch: list, shown: list[np.ndarray]
-                    ) -> tuple[Tensor, list[Tensor]]:
-        """``--temporal``: the frames of ``batch`` through their sequence's stream, in order."""
-        fused, unfused = [], []
-        for index, (_, _, source, stem) in enumerate(batch):
-            sequence = source if source.suffix.lower() in VIDEO_SUFFIXES else source.parent
-            if sequence != stream["sequence"]:
-                K = network_intrinsics(temporal.intrinsics, shown[index].shape[:2],
-                                       (height, width))
-                stream["fusion"] = TemporalDepth(predictor.run, pose_fn, K, temporal.fusion,
-                                                 max_gap)
-                stream["sequence"] = sequence
-            fusion: TemporalDepth = stream["fusion"]  # type: ignore[assignment]
-            fused.append(fusion.step(images[index:index + 1], timestamp=frame_number(stem)))
-            unfused.append(fusion.per_frame.float())
-        return torch.cat(fused), unfused
+        try:
+            pose_fn = load_pose_fn(model, temporal.pose_checkpoint, condition, predictor.device)
+        except ValueError as error:
+            raise PredictError(str(error)) from error
+        fusion = SequenceFusion(predictor.run, pose_fn, temporal, (height, width), every)
 
     log.info("model: %s; input %dx%d (HxW); %d sources -> %s", predictor.description, height,
              width, len(sources), out_dir)
@@ -588,10 +426,14 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
         shown = [crop_image(rgb, crop) for rgb, _, _, _ in batch]
         network = np.stack([resize_image(rgb, height, width) for rgb in shown])
         images = torch.from_numpy(network).permute(0, 3, 1, 2).float().div_(255.0)
-        if temporal is None:
+        if fusion is None:
             depth, unfused = predictor.run(images).float(), None
-        else:
-            depth, unfused = fused_depth(images, batch, shown)
+        else:  # one frame at a time, in order; a video or an image folder is one sequence
+            steps = [fusion.step(images[i:i + 1], source if source.suffix.lower() in VIDEO_SUFFIXES
+                                 else source.parent, stem, shown[i].shape[:2])
+                     for i, (_, _, source, stem) in enumerate(batch)]
+            depth = torch.cat([fused for fused, _ in steps]).float()
+            unfused = [per_frame.float() for _, per_frame in steps]
         for index, (_, paths, source, _) in enumerate(batch):
             one = depth[index:index + 1]
             rgb = network[index]

@@ -16,19 +16,21 @@ from md4all.convert import write_checkpoint
 from md4all.data.transforms import resize_image
 from md4all.deploy.export import export
 from md4all.deploy.model import DeployedDepthNet, ExportError, load_depth_net
+from md4all.deploy.temporal import (
+    TemporalOptions,
+    frame_number,
+    load_pose_fn,
+    network_intrinsics,
+)
 from md4all.io import read_image
 from md4all.methods.build import build_module
 from md4all.predict import (
     OutputOptions,
     PredictError,
-    TemporalOptions,
     depth_to_millimetres,
     find_sources,
-    frame_number,
-    load_pose_fn,
     load_predictor,
     main,
-    network_intrinsics,
     predict,
 )
 from md4all.temporal import FusionOptions, TemporalDepth
@@ -309,7 +311,7 @@ def test_failed_run_leaves_no_partial_video(tmp_path: Path, checkpoint: Path,
             raise RuntimeError("disk full")
         return np.zeros((*SIZE, 3), np.uint8)
 
-    monkeypatch.setattr("md4all.predict.colorize_disparity", failing)
+    monkeypatch.setattr("md4all.viz.depth_outputs.colorize_disparity", failing)
     with pytest.raises(RuntimeError, match="disk full"):
         predict(checkpoint, [clip], tmp_path / "out", batch_size=2, device="cpu",
                 progress=False, options=OutputOptions(video_out=True))
@@ -433,5 +435,7 @@ def test_temporal_needs_intrinsics_and_a_pose_net(tmp_path: Path, checkpoint: Pa
         main([str(checkpoint), str(tmp_path / "seq"), "--out", str(tmp_path / "o"),
               "--temporal"])
     assert "--temporal needs --intrinsics" in capsys.readouterr().err
-    with pytest.raises(PredictError, match="--pose-checkpoint"):
+    with pytest.raises(ValueError, match="--pose-checkpoint"):
         load_pose_fn(tmp_path / "model.onnx", None, None, torch.device("cpu"))
+    with pytest.raises(ValueError, match="FX FY CX CY"):
+        TemporalOptions((40.0, 40.0, 49.5))

@@ -26,7 +26,7 @@ MAX_LINES = 600
 LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (0, "bottom", ("ops", "config", "cli", "runs", "checkpoint_io", "callbacks", "io", "loggers", "timing")),
     (1, "geometry", ("geometry",)),
-    (2, "data|models|losses|viz", ("data", "models", "losses", "viz")),
+    (2, "data|models|losses|viz|temporal", ("data", "models", "losses", "viz", "temporal")),
     (3, "eval|translation", ("eval", "translation")),
     (4, "methods", ("methods",)),
     (5, "deploy", ("deploy",)),

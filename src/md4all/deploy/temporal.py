@@ -1,0 +1,115 @@
+"""Temporal fusion for deployment (``md4all.predict --temporal``): the pose net of a
+checkpoint, the camera at the network size, one :class:`md4all.temporal.TemporalDepth` stream
+per video or image folder, restarted at gaps in the frame numbers."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from md4all.deploy.runtime import EXPORTED_SUFFIXES
+from md4all.geometry.camera import scale_intrinsics
+from md4all.temporal import DEFAULT_FUSION, FusionOptions, PoseFn, TemporalDepth
+
+
+@dataclass(frozen=True)
+class TemporalOptions:
+    """``--temporal``: the camera and the fusion.
+
+    Attributes:
+        intrinsics: ``(fx, fy, cx, cy)`` in pixels of the shown frame (after ``--crop``).
+        fusion: the weights of :func:`md4all.temporal.fuse_depth`.
+        max_gap: the largest frame-number step that is fused (``None``: 1.5 x ``--every``).
+        pose_checkpoint: the pose net's checkpoint (``None``: the model's, or its teacher's).
+    """
+
+    intrinsics: tuple[float, float, float, float]
+    fusion: FusionOptions = DEFAULT_FUSION
+    max_gap: float | None = None
+    pose_checkpoint: str | None = None
+
+    def __post_init__(self) -> None:
+        if len(self.intrinsics) != 4:
+            raise ValueError(f"--intrinsics takes FX FY CX CY, got {list(self.intrinsics)}")
+
+
+def frame_number(stem: Path) -> int | None:
+    """The last number in a frame's output name (a video's index, ``000123`` of an image), or
+    None: ``Path("clip/000042") -> 42``, ``Path("cam_0007_left") -> 7``."""
+    numbers = re.findall(r"\d+", stem.name)
+    return int(numbers[-1]) if numbers else None
+
+
+def network_intrinsics(intrinsics: Sequence[float], shown: tuple[int, int],
+                       size: tuple[int, int]) -> Tensor:
+    """``[4,4]`` intrinsics at the network ``size`` (H, W) of ``(fx, fy, cx, cy)`` given for the
+    ``shown`` (H, W) frame (the authors' scaling rule, :func:`scale_intrinsics`)."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    K = np.array([[fx, 0, cx, 0], [0, fy, cy, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    K = scale_intrinsics(K, size[1] / shown[1], size[0] / shown[0])
+    return torch.from_numpy(K).float()
+
+
+def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str | None,
+                 device: torch.device) -> PoseFn:
+    """``(earlier, later) -> [1,4,4]`` of the pose net that ``--temporal`` fuses with.
+
+    Raises:
+        ValueError: an exported model (it carries no pose net) without ``pose_checkpoint``, no
+            pose net anywhere, or a time-dependent pose net without ``condition``.
+    """
+    from md4all.methods.build import load_module, pose_net_of
+
+    if Path(model).suffix.lower() in EXPORTED_SUFFIXES and not pose_checkpoint:
+        raise ValueError(f"--temporal needs a pose net: {model} is an exported depth model; "
+                         "pass --pose-checkpoint <the training run folder or .ckpt>")
+    pose_net = pose_net_of(load_module(pose_checkpoint or model), None, "--pose-checkpoint")
+    pose_net = pose_net.to(device)
+    if pose_net.normalizer.mode == "daytime" and condition is None:
+        raise ValueError("--temporal: the pose net normalises by time of day; pass "
+                         "--condition day or --condition night")
+    conditions = [condition or "day"]
+
+    @torch.inference_mode()
+    def pose_fn(earlier: Tensor, later: Tensor) -> Tensor:
+        return pose_net(earlier.to(device), later.to(device), conditions)
+
+    return pose_fn
+
+
+class SequenceFusion:
+    """One :class:`TemporalDepth` stream at a time: a new sequence (another video or image
+    folder) starts a new stream, a frame-number step above ``max_gap`` restarts it.
+
+    Args:
+        depth_fn: the per-frame predictor ``[1,3,H,W] -> [1,1,H,W]``.
+        pose_fn: see :data:`md4all.temporal.PoseFn`.
+        options: the camera and the fusion.
+        size: the network input ``(H, W)``.
+        every: ``--every`` (the frame-number step of consecutive video frames).
+    """
+
+    def __init__(self, depth_fn: Callable[[Tensor], Tensor], pose_fn: PoseFn,
+                 options: TemporalOptions, size: tuple[int, int], every: int = 1) -> None:
+        self.depth_fn, self.pose_fn, self.options, self.size = depth_fn, pose_fn, options, size
+        self.max_gap = options.max_gap if options.max_gap is not None else 1.5 * every
+        self.sequence: Hashable | None = None
+        self.stream: TemporalDepth | None = None
+
+    def step(self, image: Tensor, sequence: Hashable, stem: Path,
+             shown: tuple[int, int]) -> tuple[Tensor, Tensor]:
+        """``(fused, per_frame)`` ``[1,1,H,W]`` of the next frame ``image [1,3,H,W]`` of
+        ``sequence``, named ``stem``, shown at ``shown`` (H, W) before resizing."""
+        if self.stream is None or sequence != self.sequence:
+            K = network_intrinsics(self.options.intrinsics, shown, self.size)
+            self.stream = TemporalDepth(self.depth_fn, self.pose_fn, K, self.options.fusion,
+                                        self.max_gap)
+            self.sequence = sequence
+        fused = self.stream.step(image, timestamp=frame_number(stem))
+        return fused, self.stream.per_frame
