@@ -34,10 +34,10 @@ from md4all.geometry.warping import resample_depth, warp_image
 #: ``depth_fn(images [1,3,H,W] in [0,1]) -> depth [1,1,H,W]`` in metres.
 DepthFn = Callable[[Tensor], Tensor]
 #: ``pose_fn(earlier [1,3,H,W], later [1,3,H,W]) -> [1,4,4]``, earlier camera -> later camera:
-#: a :class:`md4all.models.pose.PoseNet` fed in time order, the direction both of md4all's
-#: training orders teach it (the authors' ``[key, next]``; Monodepth2's ``[prev, key]``, inverted).
-#: The authors' order does not teach the reverse: the synthetic baseline's net answers
-#: ``[key, prev]`` with forward motion too (its photometric loss then uses the next frame).
+#: a :class:`md4all.models.pose.PoseNet` fed in time order, which both of md4all's training
+#: orders teach (the authors' ``[key, next]``; Monodepth2's ``[prev, key]``, inverted). A net
+#: trained in Monodepth2's order (the synthetic preset) never sees the reverse and answers
+#: ``[key, prev]`` with forward motion too.
 PoseFn = Callable[[Tensor, Tensor], Tensor]
 
 
