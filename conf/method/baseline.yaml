@@ -31,6 +31,9 @@ scheduler_interval: epoch
 flip_probability: 0.5
 # Monodepth2's time-ordered pose inputs (inverted for past frames); the authors: false.
 pose_temporal_ordering: false
+# A temporal consistency term between the key depth and the easy frame +1's, carried by the
+# predicted pose (not the paper's; conf/ablation/tc_AD.yaml); 0: off.
+temporal_consistency_weight: 0.0
 # Evaluation: metric depth (velocity gives scale); the median-scaled numbers are logged too.
 eval_min_depth: ${dataset.eval.min_depth}
 eval_max_depth: ${dataset.eval.max_depth}

@@ -55,7 +55,16 @@ def set_teacher(cfg: Any) -> None:
 #:   method.sample_images_per_condition -> callbacks.samples.images_per_condition (a callback)
 MOVED = {("module", "sample_images_per_condition"): ("samples", "images_per_condition")}
 #: New keys that state a default the module already had: (path, value) -> methods that get it.
-ADDED = {(("module", "loss", "kernels"), "fast"): ("SelfSupervised",)}
+ADDED = [
+    (("module", "loss", "kernels"), "fast", ("SelfSupervised",)),
+    # issue 19: the temporal consistency term (off) and the evaluation's temporal fusion (off);
+    # None: the rows without a module (md4all.evaluate's)
+    (("module", "temporal_consistency_weight"), 0.0, ("SelfSupervised",)),
+    (("eval", "temporal"), False, (None,)),
+    (("eval", "fusion"), {"prior_weight": 0.6, "depth_tolerance": 0.15, "photo_tolerance": 0.1},
+     (None,)),
+    (("eval", "pose_checkpoint"), None, (None,)),
+]
 #: Removed keys (they reached a module that never used them, so that presets composed):
 REMOVED = {
     # Supervised on the synthetic world: the self-supervised methods' StepLR / pose ordering.
@@ -106,12 +115,12 @@ def without_removed(values: dict[str, Any]) -> dict[str, Any]:
         if key in values.get(group, {}):
             values.setdefault(new_group, {})[new_key] = values[group].pop(key)
     target = values.get("module", {}).get("_target_", "")
-    for (path, value), classes in ADDED.items():
-        if any(target.endswith("." + cls) for cls in classes):
+    for path, value, classes in ADDED:
+        if any(target.endswith("." + cls) if cls else not target for cls in classes):
             node = values
             for key in path[:-1]:
                 node = node.setdefault(key, {})
-            node[path[-1]] = value
+            node.setdefault(path[-1], value)  # rows recorded later hold their own value
     for path, cls in REMOVED.items():
         if not target.endswith("." + cls):
             continue

@@ -11,6 +11,7 @@ from typing_extensions import override
 from md4all.data import keys
 from md4all.geometry.pose import invert_pose
 from md4all.losses.self_supervised import SelfSupervisedLoss
+from md4all.losses.temporal import temporal_consistency_loss
 from md4all.methods.base import DepthMethod
 from md4all.models.depth_net import DepthNet
 from md4all.models.pose import PoseNet
@@ -51,6 +52,11 @@ class SelfSupervised(DepthMethod):
         loss: photometric + smoothness + velocity terms.
         pose_temporal_ordering: Monodepth2's time-ordered pose inputs, inverted for past frames
             (see :func:`relative_poses`); the authors' code: ``False``.
+        temporal_consistency_weight: weight of a temporal consistency term (not the paper's;
+            ablation ``tc_AD``): the depth of the key input against the depth net's depth of
+            the clean easy frame +1 (else -1), carried by the predicted pose (detached), see
+            :func:`md4all.losses.temporal.temporal_consistency_loss`; 0: off (one more depth
+            forward pass per batch when on).
         **shared: the arguments of every method (:class:`~md4all.methods.base.DepthMethod`:
             ``optimizer`` with one group for depth and one for pose, ``scheduler``,
             ``flip_probability`` of the whole batch's depth input, ``eval_*``, ``monitor``, ...).
@@ -62,14 +68,19 @@ class SelfSupervised(DepthMethod):
         pose_net: PoseNet,
         loss: SelfSupervisedLoss,
         pose_temporal_ordering: bool = False,
+        temporal_consistency_weight: float = 0.0,
         **shared: Any,
     ) -> None:
         super().__init__(**shared)
+        if temporal_consistency_weight < 0:
+            raise ValueError(f"temporal_consistency_weight must be >= 0, got "
+                             f"{temporal_consistency_weight}")
         self.save_hyperparameters(ignore=["depth_net", "pose_net", "loss", "optimizer", "scheduler"])
         self.depth_net = depth_net
         self.pose_net = pose_net
         self.loss = loss
         self.pose_temporal_ordering = pose_temporal_ordering
+        self.temporal_consistency_weight = temporal_consistency_weight
 
     @override
     def predict_depth(self, batch: Mapping[str, Any]) -> Tensor:
@@ -86,14 +97,18 @@ class SelfSupervised(DepthMethod):
     @override
     def training_losses(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         """All loss terms of one batch; ``"loss"`` is the total that is optimised."""
-        return self.loss(
-            images=batch[keys.IMAGE],
-            disps=self.predict_disparities(batch),
-            poses=self.predict_poses(batch),
-            K=batch[keys.K],
-            inv_K=batch[keys.INV_K],
-            pose_gt=batch.get(keys.POSE_GT),
-        )
+        disps, poses = self.predict_disparities(batch), self.predict_poses(batch)
+        terms = self.loss(images=batch[keys.IMAGE], disps=disps, poses=poses, K=batch[keys.K],
+                          inv_K=batch[keys.INV_K], pose_gt=batch.get(keys.POSE_GT))
+        if self.temporal_consistency_weight > 0:
+            fid = 1 if 1 in poses else -1
+            ref_disp = self.depth_net(batch[keys.IMAGE][fid], list(batch[keys.CONDITION]))[0]
+            consistency = temporal_consistency_loss(1.0 / disps[0], 1.0 / ref_disp,
+                                                    poses[fid].detach(), batch[keys.K],
+                                                    batch[keys.INV_K])
+            terms["temporal_consistency"] = consistency
+            terms["loss"] = terms["loss"] + self.temporal_consistency_weight * consistency
+        return terms
 
     @override
     def networks(self) -> dict[str, nn.Module]:

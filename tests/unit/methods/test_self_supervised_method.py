@@ -94,3 +94,17 @@ def test_ad_loss_sees_translations_only_through_the_depth_input(tiny_world: Path
     assert torch.equal(seen[1], noisy["image_input"])
     for key in ("loss", "photometric", "smoothness", "velocity"):
         assert torch.equal(a[key], b[key]), key
+
+
+def test_the_temporal_consistency_term_adds_its_weighted_value(tiny_world: Path) -> None:
+    module, batch = _module_and_batch(tiny_world)
+    module.train()
+    torch.manual_seed(1)
+    plain = module.training_losses(batch)
+    module.temporal_consistency_weight = 0.5
+    torch.manual_seed(1)
+    with_term = module.training_losses(batch)
+    assert "temporal_consistency" not in plain
+    consistency = with_term["temporal_consistency"]
+    assert 0 < float(consistency) < 1
+    torch.testing.assert_close(with_term["loss"], plain["loss"] + 0.5 * consistency)
