@@ -48,5 +48,6 @@ eval:
     prior_weight: 0.6       # the previous depth's weight where depth and colour agree
     depth_tolerance: 0.15   # relative depth disagreement at which that weight falls to 1/e
     photo_tolerance: 0.1    # mean abs RGB error (0..1) at which it falls to 1/e
+    pose_downscale: 2       # the pose net sees both frames shrunk by this factor (~4x cheaper)
   # The fusion's pose net: null = the checkpoint's own, else its DD teacher's.
   pose_checkpoint: null

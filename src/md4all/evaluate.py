@@ -24,6 +24,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torch import nn
@@ -152,6 +153,9 @@ def evaluate_temporal(cfg: DictConfig, module: nn.Module, run_dir: Path) -> dict
     datamodule = instantiate(data)
     datamodule.prepare_data()
     fusion = FusionOptions(**OmegaConf.to_container(cfg.eval.fusion, resolve=True))
+    if not torch.cuda.is_available():  # as md4all.predict runs them on the CPU (oneDNN)
+        module.to(memory_format=torch.channels_last)
+        pose_net.to(memory_format=torch.channels_last)
     results = evaluate_sequences(module.eval(), pose_net, datamodule.dataset(cfg.split), fusion,
                                  min_depth=float(cfg.dataset.eval.min_depth),
                                  max_depth=float(cfg.dataset.eval.max_depth))

@@ -483,6 +483,8 @@ def predict(model: str | Path, inputs: Sequence[str | Path], out_dir: str | Path
         raise
     finally:
         bar.close()
+    if fusion is not None:
+        log.info("--temporal: %s", fusion.speed())
     if summary.skipped:
         log.warning("%d of %d frames skipped: their outputs exist in %s (pass --overwrite to "
                     "replace them)", summary.skipped, summary.frames, out_dir)
@@ -543,6 +545,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="--temporal: relative disagreement at which that weight is 1/e")
     parser.add_argument("--photo-tolerance", type=float, default=defaults.photo_tolerance,
                         help="--temporal: mean RGB error (0..1) at which that weight is 1/e")
+    parser.add_argument("--pose-downscale", type=int, default=defaults.pose_downscale,
+                        help="--temporal: the pose net sees the frames shrunk by this factor")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if (args.height is None) != (args.width is None):
@@ -555,7 +559,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error("--temporal needs --intrinsics FX FY CX CY (pixels of the frame after "
                          "--crop)")
         try:
-            fusion = FusionOptions(args.prior_weight, args.depth_tolerance, args.photo_tolerance)
+            fusion = FusionOptions(args.prior_weight, args.depth_tolerance, args.photo_tolerance,
+                                   args.pose_downscale)
         except ValueError as error:
             parser.error(str(error))
         temporal = TemporalOptions(tuple(args.intrinsics), fusion, args.max_gap,

@@ -57,6 +57,8 @@ class TestFuseDepth:
             FusionOptions(prior_weight=1.0)
         with pytest.raises(ValueError, match="depth_tolerance"):
             FusionOptions(depth_tolerance=0.0)
+        with pytest.raises(ValueError, match="pose_downscale"):
+            FusionOptions(pose_downscale=0)
 
 
 class TestTemporalDepth:
@@ -126,12 +128,20 @@ class TestTemporalDepth:
             seen["T"] = args[4]
             return args[0], torch.zeros_like(args[0])
 
-        stream = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0), pose_fn, K)
+        stream = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0), pose_fn, K,
+                               FusionOptions(pose_downscale=1))
         stream.step(first[0])
         monkeypatch.setattr("md4all.temporal.fuse_depth", spy_fuse)
         stream.step(second[0])
         assert torch.equal(calls[0][0], first) and torch.equal(calls[0][1], second)
         assert torch.allclose(seen["T"], invert_pose(pose_fn(first, second)))
+        # the default: the pose net sees both frames at half size, area-averaged
+        halved = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0), pose_fn, K)
+        halved.step(first[0])
+        halved.step(second[0])
+        earlier, later = calls[-1]
+        assert earlier.shape == (1, 3, H // 2, W // 2)
+        torch.testing.assert_close(later[0, :, 0, 0], second[0, :, :2, :2].mean(dim=(1, 2)))
 
     def test_bad_inputs(self) -> None:
         with pytest.raises(ValueError, match="K must be"):

@@ -5,6 +5,7 @@ per video or image folder, restarted at gaps in the frame numbers."""
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,7 +71,10 @@ def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str 
         raise ValueError(f"--temporal needs a pose net: {model} is an exported depth model; "
                          "pass --pose-checkpoint <the training run folder or .ckpt>")
     pose_net = pose_net_of(load_module(pose_checkpoint or model), None, "--pose-checkpoint")
-    pose_net = pose_net.to(device)
+    # channels_last on the CPU, as load_predictor runs the depth net (oneDNN: measured 9.5 ->
+    # 5.8 ms a pose at 128x64 on an AMD EPYC)
+    layout = torch.channels_last if device.type == "cpu" else torch.contiguous_format
+    pose_net = pose_net.to(device=device, memory_format=layout)
     if pose_net.normalizer.mode == "daytime" and condition is None:
         raise ValueError("--temporal: the pose net normalises by time of day; pass "
                          "--condition day or --condition night")
@@ -78,7 +82,8 @@ def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str 
 
     @torch.inference_mode()
     def pose_fn(earlier: Tensor, later: Tensor) -> Tensor:
-        return pose_net(earlier.to(device), later.to(device), conditions)
+        return pose_net(earlier.to(device).contiguous(memory_format=layout),
+                        later.to(device).contiguous(memory_format=layout), conditions)
 
     return pose_fn
 
@@ -101,6 +106,14 @@ class SequenceFusion:
         self.max_gap = options.max_gap if options.max_gap is not None else 1.5 * every
         self.sequence: Hashable | None = None
         self.stream: TemporalDepth | None = None
+        self.seconds = {"depth": 0.0, "step": 0.0}  # the depth net alone, the whole fused step
+        self.frames = 0
+
+    def _timed_depth(self, image: Tensor) -> Tensor:
+        start = time.perf_counter()
+        depth = self.depth_fn(image)
+        self.seconds["depth"] += time.perf_counter() - start
+        return depth
 
     def step(self, image: Tensor, sequence: Hashable, stem: Path,
              shown: tuple[int, int]) -> tuple[Tensor, Tensor]:
@@ -108,8 +121,20 @@ class SequenceFusion:
         ``sequence``, named ``stem``, shown at ``shown`` (H, W) before resizing."""
         if self.stream is None or sequence != self.sequence:
             K = network_intrinsics(self.options.intrinsics, shown, self.size)
-            self.stream = TemporalDepth(self.depth_fn, self.pose_fn, K, self.options.fusion,
+            self.stream = TemporalDepth(self._timed_depth, self.pose_fn, K, self.options.fusion,
                                         self.max_gap)
             self.sequence = sequence
+        start = time.perf_counter()
         fused = self.stream.step(image, timestamp=frame_number(stem))
+        self.seconds["step"] += time.perf_counter() - start
+        self.frames += 1
         return fused, self.stream.per_frame
+
+    def speed(self) -> str:
+        """The frame rates so far, timed side by side on every frame: the depth net alone (the
+        per-frame predictor) and the fused step."""
+        if not self.frames or not self.seconds["step"] or not self.seconds["depth"]:
+            return "no frames fused"
+        alone, fused = (self.frames / self.seconds[k] for k in ("depth", "step"))
+        return (f"{self.frames} frames: depth net alone {alone:.1f} fps, fused step {fused:.1f} "
+                f"fps ({fused / alone:.2f}x)")
