@@ -439,3 +439,30 @@ def test_temporal_needs_intrinsics_and_a_pose_net(tmp_path: Path, checkpoint: Pa
         load_pose_fn(tmp_path / "model.onnx", None, None, torch.device("cpu"))
     with pytest.raises(ValueError, match="FX FY CX CY"):
         TemporalOptions((40.0, 40.0, 49.5))
+
+
+def test_an_exported_model_fuses_with_the_pose_net_exported_beside_it(tmp_path: Path,
+                                                                      checkpoint: Path) -> None:
+    from md4all.deploy.temporal import pose_export_path
+
+    depth_file = tmp_path / "depth.pt"
+    export(checkpoint, "torchscript", depth_file, with_pose=True)
+    assert pose_export_path(depth_file) == tmp_path / "depth_pose.pt"
+    depth_file.rename(tmp_path / "moved.pt")
+    with pytest.raises(FileExistsError, match="depth_pose.pt"):  # the pose file is kept too
+        export(checkpoint, "torchscript", depth_file, with_pose=True)
+    (tmp_path / "moved.pt").rename(depth_file)
+    _frames(tmp_path / "seq", [0, 1, 2])
+    fused_out, eager_out = tmp_path / "fused", tmp_path / "eager"
+    options = TemporalOptions(INTRINSICS, TRUSTING)
+    predict(depth_file, [tmp_path / "seq"], fused_out, device="cpu", progress=False,
+            temporal=options)
+    predict(checkpoint, [tmp_path / "seq"], eager_out, device="cpu", progress=False,
+            temporal=options)
+    for n in range(3):  # the exported pair fuses like the checkpoint (float rounding apart)
+        np.testing.assert_allclose(np.load(fused_out / f"frame_{n:06d}_depth.npy"),
+                                   np.load(eager_out / f"frame_{n:06d}_depth.npy"), rtol=1e-4)
+    pose_export_path(depth_file).unlink()
+    with pytest.raises(PredictError, match="--with-pose"):
+        predict(depth_file, [tmp_path / "seq"], tmp_path / "again", device="cpu",
+                progress=False, temporal=options)

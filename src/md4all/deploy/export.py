@@ -59,7 +59,9 @@ from md4all.deploy.model import (
     load_depth_net,
 )
 from md4all.deploy.runtime import AOTI_SUFFIX, load_exported, parity_error
+from md4all.deploy.temporal import export_pose, pose_export_path
 from md4all.io import write_bytes_atomic
+from md4all.temporal import DEFAULT_FUSION
 
 log = logging.getLogger(__name__)
 
@@ -187,7 +189,8 @@ def _resolve_size(checkpoint: str | Path, input_size: Sequence[int] | None) -> t
 
 def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str | None = None,
            input_size: Sequence[int] | None = None, opset: int = DEFAULT_OPSET,
-           overwrite: bool = False, parity_batch: int = 2) -> ExportResult:
+           overwrite: bool = False, parity_batch: int = 2,
+           with_pose: bool = False) -> ExportResult:
     """Export the depth net of ``checkpoint`` to ``out`` and check it against PyTorch.
 
     Args:
@@ -198,6 +201,9 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
         input_size: ``(H, W)``; default: the checkpoint's training size, else 320x576.
         opset: ONNX opset.
         parity_batch: random images the parity check runs (also checks the dynamic batch).
+        with_pose: also write the checkpoint's pose net (a DD student: its teacher's) as
+            TorchScript beside ``out`` (:func:`md4all.deploy.temporal.pose_export_path`), for
+            ``md4all.predict --temporal`` with the exported model.
 
     Raises:
         FileExistsError: ``out`` exists and ``overwrite`` is False.
@@ -206,8 +212,9 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
     if fmt not in FORMATS:
         raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
     out = Path(out)
-    if out.exists() and not overwrite:
-        raise FileExistsError(f"{out} exists; refusing to overwrite (pass --overwrite)")
+    for path in [out] + ([pose_export_path(out)] if with_pose else []):
+        if path.exists() and not overwrite:
+            raise FileExistsError(f"{path} exists; refusing to overwrite (pass --overwrite)")
     size = _resolve_size(checkpoint, input_size)
     depth_net = load_depth_net(checkpoint)
     model = deployed_model(depth_net, fmt, condition)
@@ -221,6 +228,15 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
     # against the network as trained (the exported graph may have its decoder folded)
     reference = DeployedDepthNet(depth_net, model.condition, fold=False)
     error = parity_error(reference, runner, example_images(parity_batch, size, seed=1))
+    if with_pose:
+        from md4all.methods.build import load_module, pose_net_of
+
+        pose_net = pose_net_of(load_module(checkpoint), None, "the checkpoint")
+        pose_size = tuple(v // DEFAULT_FUSION.pose_downscale for v in size)
+        pose_error = export_pose(pose_net, pose_export_path(out), pose_size, model.condition,
+                                 overwrite)
+        log.info("pose net: %s (TorchScript; max abs error vs PyTorch %.3e)",
+                 pose_export_path(out), pose_error)
     return ExportResult(out, info, error, parity_batch)
 
 
@@ -254,13 +270,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="input width (default: the checkpoint's training size, else 576)")
     parser.add_argument("--opset", type=int, default=DEFAULT_OPSET)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    parser.add_argument("--with-pose", action="store_true",
+                        help="also export the pose net (TorchScript, <out stem>_pose.pt) for "
+                             "md4all.predict --temporal")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if (args.height is None) != (args.width is None):
         parser.error("give both --height and --width, or neither")
     size = None if args.height is None else (args.height, args.width)
     result = export(args.checkpoint, args.format, args.out, condition=args.condition,
-                    input_size=size, opset=args.opset, overwrite=args.overwrite)
+                    input_size=size, opset=args.opset, overwrite=args.overwrite,
+                    with_pose=args.with_pose)
     height, width = result.info.input_size
     print(f"written: {result.path} ({args.format}, input [B,3,{height},{width}], normalisation "
           f"{result.info.normalization}"

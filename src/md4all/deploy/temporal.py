@@ -1,9 +1,12 @@
 """Temporal fusion for deployment (``md4all.predict --temporal``): the pose net of a
-checkpoint, the camera at the network size, one :class:`md4all.temporal.TemporalDepth` stream
-per video or image folder, restarted at gaps in the frame numbers."""
+checkpoint, or the TorchScript pose net exported beside a depth model (``md4all.deploy.export
+--with-pose``: ``depth.onnx`` -> ``depth_pose.pt``), the camera at the network size, one
+:class:`md4all.temporal.TemporalDepth` stream per video or image folder, restarted at gaps in
+the frame numbers."""
 
 from __future__ import annotations
 
+import io
 import re
 import time
 from collections.abc import Callable, Hashable, Sequence
@@ -12,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
+from md4all.deploy.model import fixed_normalizer
 from md4all.deploy.runtime import EXPORTED_SUFFIXES
 from md4all.geometry.camera import scale_intrinsics
+from md4all.io import write_bytes_atomic
 from md4all.temporal import DEFAULT_FUSION, FusionOptions, PoseFn, TemporalDepth
 
 
@@ -57,19 +62,82 @@ def network_intrinsics(intrinsics: Sequence[float], shown: tuple[int, int],
     return torch.from_numpy(K).float()
 
 
-def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str | None,
-                 device: torch.device) -> PoseFn:
-    """``(earlier, later) -> [1,4,4]`` of the pose net that ``--temporal`` fuses with.
+def pose_export_path(depth_model: str | Path) -> Path:
+    """Where ``--with-pose`` puts the pose net of an exported depth model:
+    ``depth.onnx -> depth_pose.pt`` (TorchScript, whatever the depth model's format)."""
+    depth_model = Path(depth_model)
+    return depth_model.with_name(f"{depth_model.stem}_pose.pt")
+
+
+class DeployedPoseNet(nn.Module):
+    """A pose net with a fixed normalisation: ``(earlier, later)`` RGB ``[B,3,h,w]`` in [0, 1]
+    -> ``[B,4,4]`` earlier camera -> later camera (:data:`md4all.temporal.PoseFn`)."""
+
+    def __init__(self, pose_net: nn.Module, condition: str | None = None) -> None:
+        super().__init__()
+        import copy
+
+        self.net = copy.deepcopy(pose_net).eval()
+        self.net.normalizer = fixed_normalizer(pose_net.normalizer, condition)
+
+    def forward(self, earlier: Tensor, later: Tensor) -> Tensor:
+        return self.net(earlier, later, [""])
+
+
+def export_pose(pose_net: nn.Module, out: str | Path, size: tuple[int, int],
+                condition: str | None = None, overwrite: bool = False) -> float:
+    """Write ``pose_net`` as traced TorchScript to ``out`` (inputs ``[B,3,h,w]``, ``size`` =
+    ``(h, w)`` the pose input, any batch); returns the largest absolute difference of the
+    loaded file's poses to the network's on random frame pairs.
 
     Raises:
-        ValueError: an exported model (it carries no pose net) without ``pose_checkpoint``, no
+        FileExistsError: ``out`` exists and ``overwrite`` is False.
+        ExportError: a time-dependent pose net without ``condition``.
+    """
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists; refusing to overwrite (pass --overwrite)")
+    model = DeployedPoseNet(pose_net, condition)
+    generator = torch.Generator().manual_seed(0)
+    pairs = [torch.rand(2, 3, *size, generator=generator) for _ in range(2)]
+    with torch.inference_mode():
+        traced = torch.jit.freeze(torch.jit.trace(model, tuple(pairs), check_trace=False).eval())
+        expected = model(*pairs)
+    buffer = io.BytesIO()
+    torch.jit.save(traced, buffer)
+    write_bytes_atomic(out, buffer.getvalue(), overwrite=overwrite)
+    with torch.inference_mode():
+        return float((torch.jit.load(str(out))(*pairs) - expected).abs().max())
+
+
+def load_pose_fn(model: str | Path, pose_checkpoint: str | None, condition: str | None,
+                 device: torch.device) -> PoseFn:
+    """``(earlier, later) -> [1,4,4]`` of the pose net that ``--temporal`` fuses with: that of
+    ``pose_checkpoint``, else of the checkpoint ``model``, else (an exported ``model``) the
+    TorchScript pose net beside it (:func:`pose_export_path`).
+
+    Raises:
+        ValueError: an exported model without a pose net beside it or ``pose_checkpoint``, no
             pose net anywhere, or a time-dependent pose net without ``condition``.
     """
     from md4all.methods.build import load_module, pose_net_of
 
     if Path(model).suffix.lower() in EXPORTED_SUFFIXES and not pose_checkpoint:
-        raise ValueError(f"--temporal needs a pose net: {model} is an exported depth model; "
-                         "pass --pose-checkpoint <the training run folder or .ckpt>")
+        beside = pose_export_path(model)
+        if not beside.is_file():
+            raise ValueError(f"--temporal needs a pose net: {model} is an exported depth model "
+                             f"and {beside} does not exist; export with --with-pose or pass "
+                             "--pose-checkpoint <the training run folder or .ckpt>")
+        try:
+            exported = torch.jit.load(str(beside), map_location=device).eval()
+        except Exception as error:  # noqa: BLE001 - TorchScript raises RuntimeError subclasses
+            raise ValueError(f"cannot load {beside} as a TorchScript pose net: {error}") from error
+
+        @torch.inference_mode()
+        def exported_pose(earlier: Tensor, later: Tensor) -> Tensor:
+            return exported(earlier.to(device), later.to(device))
+
+        return exported_pose
     pose_net = pose_net_of(load_module(pose_checkpoint or model), None, "--pose-checkpoint")
     # channels_last on the CPU, as load_predictor runs the depth net (oneDNN: measured 9.5 ->
     # 5.8 ms a pose at 128x64 on an AMD EPYC)
