@@ -55,7 +55,7 @@ bench-synthetic-dense: install ## Train the day baseline and md4all-DD dT(fs) on
 		md4all-DD=$(DENSE_BENCH_DIR)/dd-val --out $(DENSE_BENCH_DIR)/table.md
 
 TRANSLATE_DIR ?= outputs/translate-synthetic/$(STAMP_NOW)
-translate-synthetic: install ## Train md4all's own ForkGAN (night, rain) and CycleGAN (night) on the synthetic world (~40 min on 2 cores), translate its frames into translated/<condition>-<gan>/, score them against paired truth; rerun with the same TRANSLATE_DIR to resume.
+translate-synthetic: install ## Train md4all's own ForkGAN (night, rain; 10 epochs) and CycleGAN (night; 5) on the synthetic world (~1.5 h on 2 cores), translate its frames into translated/<condition>-<gan>/, score them against paired truth; rerun with the same TRANSLATE_DIR to resume.
 	$(PY) -m md4all.translation.recipe --out $(TRANSLATE_DIR) $(ARGS)
 
 # The GAN table on the synthetic world: md4all-DD fed md4all's own translations, with the budget of
