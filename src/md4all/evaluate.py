@@ -113,6 +113,8 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
                                                                  resolve=True)
     checkpoint = resolve_checkpoint(cfg.checkpoint, cfg.eval.checkpoint)
     module = load_module(checkpoint, **overrides)
+    # eval.temporal: its options and pose net are checked before the protocol pass runs
+    temporal = temporal_setup(cfg, module) if cfg.eval.get("temporal") else None
     run_dir = Path(cfg.paths.run_dir)  # claimed once the checkpoint has loaded safely
     if not is_launched_rank():  # with trainer=ddp, rank 0 claims the folder and writes results
         run_dir = claim_run_dir(run_dir, cfg)
@@ -139,23 +141,32 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
         print(f"\n## best single constant depth per condition ({cfg.split})\n")
         print(constant_depth_table(datamodule.dataset(cfg.split), min_depth, dataset_cap))
     print(f"\nwritten: {json_path} (+ metrics.csv, metrics.md)")
-    if cfg.eval.get("temporal"):
-        evaluate_temporal(cfg, module, run_dir)
+    if temporal is not None:
+        evaluate_temporal(cfg, module, *temporal, run_dir)
     return results
 
 
-def evaluate_temporal(cfg: DictConfig, module: nn.Module, run_dir: Path) -> dict:
-    """``eval.temporal``: per-frame vs fused depth over the split's sequences; writes
-    ``temporal.json`` / ``temporal.md`` and returns the results."""
+def temporal_setup(cfg: DictConfig, module: nn.Module) -> tuple[nn.Module, FusionOptions]:
+    """``eval.temporal``'s pose net and fusion options, or a clear error naming the key."""
     pose_net = pose_net_of(module, cfg.eval.get("pose_checkpoint"), "eval.pose_checkpoint")
+    try:
+        fusion = FusionOptions(**OmegaConf.to_container(cfg.eval.fusion, resolve=True))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"eval.fusion: {error}") from error
+    return pose_net, fusion
+
+
+def evaluate_temporal(cfg: DictConfig, module: nn.Module, pose_net: nn.Module,
+                      fusion: FusionOptions, run_dir: Path) -> dict:
+    """``eval.temporal``: per-frame vs fused depth over the split's sequences; writes
+    ``temporal.json`` / ``temporal.md`` and returns the results. The pass streams one frame at
+    a time on the CPU (channels_last, as ``md4all.predict`` runs the nets there)."""
     data = cfg.data.copy()
     data[cfg.split].frame_ids = [0, -1]
     datamodule = instantiate(data)
     datamodule.prepare_data()
-    fusion = FusionOptions(**OmegaConf.to_container(cfg.eval.fusion, resolve=True))
-    if not torch.cuda.is_available():  # as md4all.predict runs them on the CPU (oneDNN)
-        module.to(memory_format=torch.channels_last)
-        pose_net.to(memory_format=torch.channels_last)
+    module.to(device="cpu", memory_format=torch.channels_last)
+    pose_net.to(device="cpu", memory_format=torch.channels_last)
     results = evaluate_sequences(module.eval(), pose_net, datamodule.dataset(cfg.split), fusion,
                                  min_depth=float(cfg.dataset.eval.min_depth),
                                  max_depth=float(cfg.dataset.eval.max_depth))

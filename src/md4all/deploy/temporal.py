@@ -6,6 +6,7 @@ the frame numbers."""
 
 from __future__ import annotations
 
+import copy
 import io
 import re
 import time
@@ -75,8 +76,6 @@ class DeployedPoseNet(nn.Module):
 
     def __init__(self, pose_net: nn.Module, condition: str | None = None) -> None:
         super().__init__()
-        import copy
-
         self.net = copy.deepcopy(pose_net).eval()
         self.net.normalizer = fixed_normalizer(pose_net.normalizer, condition)
 

@@ -115,3 +115,20 @@ def test_the_fusion_pose_net_comes_from_the_checkpoint_or_a_clear_error() -> Non
     student.pose_net, student.teacher_path = None, None
     with pytest.raises(ValueError, match="eval.pose_checkpoint"):
         pose_net_of(student, None, "eval.pose_checkpoint")
+
+
+def test_bad_fusion_options_name_the_key() -> None:
+    from omegaconf import OmegaConf
+
+    from md4all.evaluate import temporal_setup
+
+    module = nn.Module()
+    module.pose_net = StaticPose()
+    good = OmegaConf.create({"eval": {"pose_checkpoint": None, "fusion": {"prior_weight": 0.7}}})
+    pose_net, fusion = temporal_setup(good, module)
+    assert pose_net is module.pose_net and fusion.prior_weight == 0.7
+    for fusion_cfg, needle in (({"prior_weight": 1.5}, "eval.fusion: prior_weight"),
+                               ({"smoothing": 1.0}, "eval.fusion: .*smoothing")):
+        bad = OmegaConf.create({"eval": {"pose_checkpoint": None, "fusion": fusion_cfg}})
+        with pytest.raises(ValueError, match=needle):
+            temporal_setup(bad, module)
