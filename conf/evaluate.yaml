@@ -51,5 +51,6 @@ eval:
     photo_tolerance: 0.3    # mean abs RGB error (0..1) at which it falls to 1/e
     pose_downscale: 4       # the pose net sees both frames shrunk by this factor
     lag: 1                  # 1: the next frame's depth too (a frame's depth comes a frame late)
+    pose_every: 2           # the pose net on every n-th frame pair, constant velocity between
   # The fusion's pose net: null = the checkpoint's own, else its DD teacher's.
   pose_checkpoint: null

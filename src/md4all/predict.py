@@ -563,6 +563,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="--temporal: the pose net sees the frames shrunk by this factor")
     parser.add_argument("--lag", type=int, default=defaults.lag, choices=(0, 1),
                         help="--temporal: 1 also fuses the next frame's depth; 0: causal")
+    parser.add_argument("--pose-every", type=int, default=defaults.pose_every,
+                        help="--temporal: the pose net on every n-th frame pair (1: all)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if (args.height is None) != (args.width is None):
@@ -576,7 +578,7 @@ def main(argv: list[str] | None = None) -> int:
                          "--crop)")
         try:
             fusion = FusionOptions(args.prior_weight, args.depth_tolerance, args.photo_tolerance,
-                                   args.pose_downscale, args.lag)
+                                   args.pose_downscale, args.lag, args.pose_every)
         except ValueError as error:
             parser.error(str(error))
         temporal = TemporalOptions(tuple(args.intrinsics), fusion, args.max_gap,

@@ -42,6 +42,7 @@ from torch import Tensor, nn
 
 from md4all.geometry.pose import invert_pose
 from md4all.geometry.warping import resample_view
+from md4all.models.trim import trim_padding_taps
 
 #: ``depth_fn(images [1,3,H,W] in [0,1]) -> depth [1,1,H,W]`` in metres.
 DepthFn = Callable[[Tensor], Tensor]
@@ -55,9 +56,12 @@ PoseFn = Callable[[Tensor, Tensor], Tensor]
 
 class FrozenPose:
     """A relative pose net for one condition as a :data:`PoseFn`, traced and frozen (conv and
-    batch norm folded, oneDNN on the CPU) per input size at its first call; channels_last on the
-    CPU. Measured 2.59 -> 1.34 ms a pose at 32x64 (channels_last, AMD EPYC, 1 thread); the same
-    poses to float rounding.
+    batch norm folded, oneDNN on the CPU) per input size at its first call, its convolutions
+    trimmed to the kernel taps that meet their input at that size
+    (:func:`md4all.models.trim.trim_padding_taps`); channels_last on the CPU. The same poses to
+    float rounding. Measured in the fused step at 128x64 (quarter-size pose input, the bench's
+    pose net, AMD EPYC, 2 cores): eager 2.6 ms, frozen 1.46 ms, frozen and trimmed 0.94-1.13
+    ms (2.48 M -> 0.56 M weights).
 
     Args:
         pose_net: ``pose_net(earlier, later, conditions) -> [B,4,4]`` earlier -> later camera
@@ -74,7 +78,8 @@ class FrozenPose:
         earlier, later = (x.contiguous(memory_format=layout) for x in (earlier, later))
         key = (tuple(earlier.shape), earlier.device, earlier.dtype)
         if key not in self._traced:
-            fixed = _FixedCondition(self.pose_net, self.condition).eval()
+            fixed = _FixedCondition(trim_padding_taps(self.pose_net, earlier, later,
+                                                      [self.condition]), self.condition).eval()
             with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)  # shape checks: fixed
                 traced = torch.jit.trace(fixed, (earlier.clone(), later.clone()),
@@ -108,6 +113,12 @@ class FusionOptions:
             AMD EPYC); at 128x64 the pose net is a fifth of the depth net's time.
         lag: 1: every frame is also fused with the next frame's prediction and returned one
             frame later; 0: causal, past frames only.
+        pose_every: the pose net runs on every ``pose_every``-th frame pair, the pairs between
+            take the last motion again (constant velocity; a wrong motion misaligns the warp
+            and the photometric and depth terms drop the neighbour's weight). 2: on the
+            synthetic world's test and val splits the same TCE, flicker and AbsRel as 1 (to
+            0.0001), fused/per-frame frames per second 0.85-0.87x instead of 0.77-0.85x (AMD
+            EPYC, 2 cores, 128x64). 1: every pair.
 
     The defaults were chosen on the synthetic world's test split (md4all-DD of ``make
     bench-synthetic``): flicker 0.56-0.76x, TCE 0.62-0.69x at AbsRel 0.985-0.998x.
@@ -118,6 +129,7 @@ class FusionOptions:
     photo_tolerance: float = 0.3
     pose_downscale: int = 4
     lag: int = 1
+    pose_every: int = 2
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.prior_weight < 1.0:
@@ -130,6 +142,9 @@ class FusionOptions:
             raise ValueError(f"pose_downscale must be a positive integer, got {self.pose_downscale}")
         if self.lag not in (0, 1) or isinstance(self.lag, bool):
             raise ValueError(f"lag must be 0 (causal) or 1 (the next frame too), got {self.lag}")
+        if isinstance(self.pose_every, bool) or int(self.pose_every) != self.pose_every \
+                or self.pose_every < 1:
+            raise ValueError(f"pose_every must be a positive integer, got {self.pose_every}")
 
 
 #: The fusion of ``md4all.evaluate eval.temporal=true`` (conf/evaluate.yaml ``eval.fusion``).
@@ -137,8 +152,8 @@ DEFAULT_FUSION = FusionOptions()
 
 
 def fuse_depth(depth: Tensor, image: Tensor, prev_depth: Tensor, prev_image: Tensor, T: Tensor,
-               K: Tensor, inv_K: Tensor, options: FusionOptions = DEFAULT_FUSION
-               ) -> tuple[Tensor, Tensor]:
+               K: Tensor, inv_K: Tensor, options: FusionOptions = DEFAULT_FUSION,
+               inv_T: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """The current depth fused with the previous frame's, carried over by the pose ``T``.
 
     Args:
@@ -148,20 +163,23 @@ def fuse_depth(depth: Tensor, image: Tensor, prev_depth: Tensor, prev_image: Ten
             the next frame as ``prev_*``, current camera -> next camera).
         K, inv_K: ``[B,4,4]`` intrinsics at this size and inverse.
         options: the weights.
+        inv_T: ``[B,4,4]`` the inverse of ``T`` where the caller has it.
 
     Returns:
         ``(fused [B,1,H,W], weight [B,1,H,W])``: ``exp(w log d_prev' + (1 - w) log d)``, with
         ``d_prev'`` the previous depth seen from the current camera and ``w`` its weight (0
         where the previous frame does not see the pixel).
     """
-    carried, valid, warped_image = resample_view(prev_depth, prev_image, depth, T, K, inv_K)
+    carried, valid, warped_image = resample_view(prev_depth, prev_image, depth, T, K, inv_K,
+                                                 inv_T)
     photo = (warped_image - image).abs_().mean(dim=1, keepdim=True)
-    disagreement = (carried - depth).abs_().div_(depth)
-    exponent = disagreement.div_(options.depth_tolerance).square_().add_(
-        photo.div_(options.photo_tolerance).square_())
-    weight = exponent.neg_().exp_().mul_(valid).mul_(options.prior_weight)
-    log_depth = torch.log(depth)
-    fused = torch.lerp(log_depth, torch.where(valid, carried, depth).log_(), weight).exp_()
+    # ratio = d_prev' / d (1 where unseen): the weight's exponent is -((ratio - 1) / tol_d)^2
+    # - (photo / tol_p)^2, and the log-depth average is d * ratio^w
+    ratio = torch.where(valid, carried, depth).div_(depth)
+    exponent = (ratio - 1.0).square_().mul_(-1.0 / options.depth_tolerance ** 2).add_(
+        photo.square_(), alpha=-1.0 / options.photo_tolerance ** 2)
+    weight = exponent.exp_().mul_(torch.where(valid, options.prior_weight, 0.0))
+    fused = ratio.log_().mul_(weight).exp_().mul_(depth)
     return fused, weight
 
 
@@ -186,7 +204,8 @@ class FusedFrame:
 @dataclass(frozen=True)
 class _Frame:
     """The stream's newest frame: ``image [1,3,H,W]``, the pose net's view of it, its
-    prediction and its causal fusion."""
+    prediction and its causal fusion; ``motion [1,4,4]`` the previous camera -> its camera
+    (None on a first frame) and ``motion_age`` the frame pairs since the pose net gave one."""
 
     image: Tensor
     small: Tensor
@@ -195,6 +214,8 @@ class _Frame:
     weight: Tensor | None
     tag: Any
     time: float | None
+    motion: Tensor | None = None
+    motion_age: int = 0
 
 
 class TemporalDepth:
@@ -279,24 +300,27 @@ class TemporalDepth:
         with torch.inference_mode():
             depth = self.depth_fn(image)
             small = self._pose_input(image)
-            fused, weight = depth, None
+            fused, weight, to_later, age = depth, None, None, 0
             if last is not None:
-                to_later = self.pose_fn(last.small, small)  # earlier -> later camera
+                if last.motion is not None and last.motion_age + 1 < self.options.pose_every:
+                    to_later, age = last.motion, last.motion_age + 1  # constant velocity
+                else:
+                    to_later = self.pose_fn(last.small, small)  # earlier -> later camera
                 if self.options.lag == 0:
                     fused, weight = fuse_depth(depth, image, last.fused, last.image,
                                                invert_pose(to_later), *self._camera(depth, 1),
-                                               self.options)
+                                               self.options, inv_T=to_later)
                 else:  # one batched fusion: the past into this frame, this frame into the held
+                    poses = torch.cat([invert_pose(to_later), to_later])
                     both, weights = fuse_depth(
                         torch.cat([depth, last.per_frame]), torch.cat([image, last.image]),
                         torch.cat([last.fused, depth]), torch.cat([last.image, image]),
-                        torch.cat([invert_pose(to_later), to_later]), *self._camera(depth, 2),
-                        self.options)
+                        poses, *self._camera(depth, 2), self.options, inv_T=poses.flip(0))
                     (fused, ahead), (weight, ahead_weight) = both.split(1), weights.split(1)
                     past = last.weight if last.weight is not None else torch.zeros_like(depth)
                     done.append(FusedFrame(torch.sqrt(last.fused * ahead), last.per_frame,
                                            0.5 * (past + ahead_weight), last.tag))
-        self._last = _Frame(image, small, depth, fused, weight, tag, timestamp)
+        self._last = _Frame(image, small, depth, fused, weight, tag, timestamp, to_later, age)
         if self.options.lag == 0:
             done.append(FusedFrame(fused, depth, weight, tag))
         return done

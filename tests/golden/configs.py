@@ -62,7 +62,7 @@ ADDED = [
     (("module", "temporal_consistency_weight"), 0.0, ("SelfSupervised",)),
     (("eval", "temporal"), False, (None,)),
     (("eval", "fusion"), {"prior_weight": 0.8, "depth_tolerance": 0.3, "photo_tolerance": 0.3,
-                          "pose_downscale": 4, "lag": 1}, (None,)),
+                          "pose_downscale": 4, "lag": 1, "pose_every": 2}, (None,)),
     (("eval", "pose_checkpoint"), None, (None,)),
 ]
 #: Removed keys (they reached a module that never used them, so that presets composed):

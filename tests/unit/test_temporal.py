@@ -62,6 +62,8 @@ class TestFuseDepth:
             FusionOptions(pose_downscale=0)
         with pytest.raises(ValueError, match="lag"):
             FusionOptions(lag=2)
+        with pytest.raises(ValueError, match="pose_every"):
+            FusionOptions(pose_every=0)
 
 
 def only(frames: list) -> torch.Tensor:
@@ -197,6 +199,59 @@ class TestTemporalDepth:
         earlier, later = calls[-1]
         assert earlier.shape == (1, 3, H // 4, W // 4)
         torch.testing.assert_close(later[0, :, 0, 0], second[0, :, :4, :4].mean(dim=(1, 2)))
+
+    @pytest.mark.parametrize("lag", [0, 1])
+    def test_pose_every_n_pairs_and_constant_velocity_between(self, lag: int, monkeypatch) -> None:
+        motions = []
+
+        def pose_fn(earlier: torch.Tensor, later: torch.Tensor) -> torch.Tensor:
+            T = torch.eye(4)[None].clone()
+            T[0, 0, 3] = 0.1 * (len(motions) + 1)  # another motion at every call
+            motions.append(T)
+            return T
+
+        used = []
+
+        def spy_fuse(*args, **kwargs):
+            used.append(args[4][-1:] if lag else invert_pose(args[4]))  # earlier -> later
+            return args[0], torch.zeros_like(args[0])
+
+        monkeypatch.setattr("md4all.temporal.fuse_depth", spy_fuse)
+        for every, asked in ((1, [0, 1, 2, 3, 4, 5]), (2, [0, 0, 1, 1, 2, 2]),
+                             (3, [0, 0, 0, 1, 1, 1])):
+            motions.clear(), used.clear()
+            stream = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0), pose_fn, K,
+                                   FusionOptions(lag=lag, pose_every=every), max_gap=1.5)
+            for t in range(7):
+                stream.step(texture(t)[0], timestamp=float(t))
+            assert len(motions) == max(asked) + 1
+            for T, index in zip(used, asked, strict=True):
+                torch.testing.assert_close(T, motions[index])
+        # a gap restarts the count: the first pair after it asks the pose net
+        motions.clear()
+        stream = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0), pose_fn, K,
+                               FusionOptions(lag=lag, pose_every=2), max_gap=1.5)
+        for t in (0.0, 1.0, 5.0, 6.0):
+            stream.step(texture()[0], timestamp=t)
+        assert len(motions) == 2
+
+    def test_a_wrong_constant_velocity_lowers_the_neighbours_weight(self) -> None:
+        # a static camera and scene; the pose net's first answer is a 0.5 m sideways motion
+        # (wrong), its later ones the truth: the reused wrong motion misaligns the texture
+        sideways = torch.eye(4)[None].clone()
+        sideways[0, 0, 3] = 0.5
+        weights = {}
+        for every in (1, 2):
+            answers = iter([sideways] + [torch.eye(4)[None]] * 3)
+            options = FusionOptions(lag=0, pose_every=every)
+            stream = TemporalDepth(lambda image: torch.full((1, 1, H, W), 5.0),
+                                   lambda earlier, later, answers=answers: next(answers), K,
+                                   options)
+            outs = [only(stream.step(texture(7)[0])) for _ in range(2)]
+            weights[every] = stream.step(texture(7)[0])[0].weight
+        assert torch.allclose(weights[1], torch.full_like(weights[1], 0.8))  # the truth: trusted
+        assert weights[2].mean() < 0.5 * weights[1].mean()  # the wrong motion: mostly dropped
+        assert torch.allclose(outs[1], torch.full_like(outs[1], 5.0))
 
     def test_bad_inputs(self) -> None:
         with pytest.raises(ValueError, match="K must be"):

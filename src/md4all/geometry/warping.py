@@ -199,20 +199,25 @@ def resample_depth(depth_ref: Tensor, depth_key: Tensor, T: Tensor, K: Tensor,
 
 @functools.lru_cache(maxsize=16)
 def _view_grid(height: int, width: int, device: torch.device, dtype: torch.dtype
-               ) -> tuple[Tensor, tuple[Tensor, Tensor]]:
-    """The key pixels ``[1,3,H*W]`` (:func:`pixel_grid`) and ``(scale, offset)`` ``[1,2,1]``
-    that map pixels to ``grid_sample``'s ``align_corners=True`` coordinates (read-only)."""
-    scale = torch.tensor([2.0 / max(width - 1, 1), 2.0 / max(height - 1, 1)], device=device,
-                         dtype=dtype).reshape(1, 2, 1)
-    return pixel_grid(height, width, device=device, dtype=dtype), (scale, -torch.ones_like(scale))
+               ) -> tuple[Tensor, Tensor, Tensor]:
+    """The key pixels ``[1,3,H*W]`` (:func:`pixel_grid`), ``G [1,3,3]`` that maps homogeneous
+    pixels to ``grid_sample``'s ``align_corners=True`` coordinates, and ``G^-1`` (read-only)."""
+    su, sv = 2.0 / max(width - 1, 1), 2.0 / max(height - 1, 1)
+    G = torch.tensor([[su, 0.0, -1.0], [0.0, sv, -1.0], [0.0, 0.0, 1.0]], device=device,
+                     dtype=dtype)[None]
+    inv_G = torch.tensor([[1 / su, 0.0, 1 / su], [0.0, 1 / sv, 1 / sv], [0.0, 0.0, 1.0]],
+                         device=device, dtype=dtype)[None]
+    return pixel_grid(height, width, device=device, dtype=dtype), G, inv_G
 
 
 def resample_view(depth_ref: Tensor, image_ref: Tensor | None, depth_key: Tensor, T: Tensor,
-                  K: Tensor, inv_K: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+                  K: Tensor, inv_K: Tensor, inv_T: Tensor | None = None
+                  ) -> tuple[Tensor, Tensor, Tensor | None]:
     """:func:`resample_depth` and the reference image on the same grid, in one sampling.
 
     Args:
         image_ref: ``[B,C,H,W]`` the reference image, or None.
+        inv_T: ``[B,4,4]`` the inverse of ``T`` where the caller has it (else computed).
         (the others as :func:`resample_depth`)
 
     Returns:
@@ -229,26 +234,24 @@ def resample_view(depth_ref: Tensor, image_ref: Tensor | None, depth_key: Tensor
                          f"{[depth_key.shape[0], *depth_key.shape[-2:]]}, got "
                          f"{list(image_ref.shape)}")
     batch, _, height, width = depth_key.shape
-    pixels_key, to_grid = _view_grid(height, width, depth_key.device, depth_key.dtype)
-    KT = K @ T
-    # the key pixels' rays in the reference camera (scaled by z): z_key * M [u, v, 1] + t
-    rays = (KT[:, :3, :3] @ inv_K[:, :3, :3]) @ pixels_key  # [B,3,N]
-    in_ref = torch.addcmul(KT[:, :3, 3:], depth_key.reshape(batch, 1, height * width), rays)
+    pixels_key, G, inv_G = _view_grid(height, width, depth_key.device, depth_key.dtype)
+    # the key pixels in the reference camera, in grid units times z: z_key * M [u, v, 1] + t
+    GKT = G @ (K @ T)[:, :3]  # [B,3,4]
+    rays = (GKT[:, :, :3] @ inv_K[:, :3, :3]) @ pixels_key  # [B,3,N]
+    in_ref = torch.addcmul(GKT[:, :, 3:], depth_key.reshape(batch, 1, height * width), rays)
     z_ref = in_ref[:, 2:3]
-    pixels = in_ref[:, :2] / z_ref.clamp_min(1e-6)  # [B,2,N] reference pixels (u', v')
-    grid = torch.addcmul(to_grid[1], pixels, to_grid[0])  # grid_sample's [-1, 1], corners
+    grid = in_ref[:, :2] / z_ref.clamp_min(1e-6)  # [B,2,N] grid_sample's [-1, 1], corners
     inside = (grid.abs() <= 1 + 1e-4).all(dim=1, keepdim=True)
-    grid = grid.transpose(1, 2).reshape(batch, height, width, 2)
     source = depth_ref if image_ref is None else torch.cat([depth_ref, image_ref], dim=1)
-    sampled_all = F.grid_sample(source, grid, mode="bilinear", padding_mode="border",
-                                align_corners=True)
+    sampled_all = F.grid_sample(source, grid.transpose(1, 2).reshape(batch, height, width, 2),
+                                mode="bilinear", padding_mode="border", align_corners=True)
     sampled = sampled_all[:, :1].reshape(batch, 1, height * width)
-    # the reference point back in the key camera: z_key = sampled * (c . [u', v', 1]) + d,
-    # with (c, d) the key-z row of T^-1 applied to the reference ray K^-1 [u', v', 1]
-    back = torch.linalg.inv(T)[:, 2:3, :]  # [B,1,4]
-    c = back[:, :, :3] @ inv_K[:, :3, :3]  # [B,1,3]
-    in_key = sampled * (c[:, :, :2] @ pixels + c[:, :, 2:]) + back[:, :, 3:]
+    # the reference point back in the key camera: z_key = sampled * (c . [g_u, g_v, 1]) + d,
+    # with (c, d) the key-z row of T^-1 applied to the reference ray K^-1 G^-1 [g_u, g_v, 1]
+    back = (torch.linalg.inv(T) if inv_T is None else inv_T)[:, 2:3, :]  # [B,1,4]
+    c = back[:, :, :3] @ inv_K[:, :3, :3] @ inv_G  # [B,1,3]
+    in_key = torch.addcmul(back[:, :, 3:], sampled, torch.baddbmm(c[:, :, 2:], c[:, :, :2], grid))
     valid = inside & (z_ref > 1e-6) & (sampled > 0) & (in_key > 1e-6)
-    depth = torch.where(valid, in_key, torch.zeros_like(in_key))
+    depth = torch.where(valid, in_key, 0.0)
     image = None if image_ref is None else sampled_all[:, 1:]
     return depth.reshape(batch, 1, height, width), valid.reshape(batch, 1, height, width), image

@@ -124,6 +124,9 @@ class TestResampleView:
         # warp_image divides by z + 1e-7 (Monodepth2's guard), resample_view by z: ~3e-7 apart
         torch.testing.assert_close(image[mask], warped[mask], rtol=0, atol=1e-6)
         assert resample_view(depth_ref, None, depth_key, T, K, inv_K)[2] is None
+        given = resample_view(depth_ref, image_ref, depth_key, T, K, inv_K, torch.linalg.inv(T))
+        for ours, theirs in zip(given, (depth, valid, image), strict=True):
+            assert torch.equal(ours, theirs)  # the caller's T^-1 (the fusion's) is the same
 
     def test_bad_image_shape(self) -> None:
         K, inv_K = intrinsics()
