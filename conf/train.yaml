@@ -37,5 +37,7 @@ foundation: null
 # md4all's own training switches (everything under trainer: is lightning.Trainer's).
 run:
   skip_nonfinite: false    # NaN/Inf loss: false stops the run naming step and samples; true skips the batch (counted)
-  channels_last: false     # networks and image batches channels_last (faster convolutions on CPUs)
-  compile: false           # torch.compile the trained networks in place (state-dict keys unchanged) and the photometric loss kernels
+  # auto: the faster of NCHW and channels_last, timed on a few training steps of this machine
+  # and cached (md4all.speed); true/false: fixed. A resumed run keeps its checkpoint's.
+  channels_last: auto      # networks and image batches channels_last (faster convolutions on some CPUs)
+  compile: false           # torch.compile the trained networks in place (state-dict keys unchanged) and the photometric loss kernels; auto: timed too (~1 min of compiling once)

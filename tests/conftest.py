@@ -19,6 +19,9 @@ def pytest_configure(config: pytest.Config) -> None:
     # Tests never read or fill the user's torch hub cache (ImageNet files of real-data configs):
     # a URL they name resolves in this empty folder (subprocesses inherit it).
     os.environ["TORCH_HOME"] = tempfile.mkdtemp(prefix="md4all-torch-home-")
+    # run.channels_last=auto trains NCHW without timing candidates (tests/unit/test_speed.py
+    # measures with the variable unset)
+    os.environ["MD4ALL_SPEED_AUTO"] = "off"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

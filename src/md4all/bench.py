@@ -3,7 +3,10 @@
 Prints, for the baseline (ResNet-18 depth + pose, Monodepth2 losses + velocity) in fp32:
 seconds per training step (forward + backward + optimiser), depth-net inference latency, the
 FLOPs of each (convolutions and matmuls, counted by ``torch.utils.flop_counter``) and the
-achieved fraction of a large-matmul GFLOP/s peak measured in the same run, and samples/s.
+achieved fraction of a dense-kernel GFLOP/s peak measured in the same run (the best of
+several fp32 GEMMs and oneDNN channels_last 3x3 convolutions, :class:`md4all.timing.
+PeakSampler`; a fraction above 100 % prints as a probe failure), and samples/s; the table
+header names the CPU model and its vector ISA (AVX2, AVX-512, AMX).
 ``--device cuda --batch 16 --precision bf16-mixed`` (``make bench-gpu``) measures the training
 step and inference on a GPU instead: step time, samples/s, GPU utilisation and peak memory.
 ``--data-pipeline`` adds the samples/s of a dataset config's training DataLoader (reading,
@@ -12,9 +15,9 @@ model is never starved while the pipeline delivers more. On the CPU it also time
 depth net next to eager PyTorch (:func:`export_latency`: ONNX Runtime, TorchScript, AOTInductor).
 ``--kernels`` instead compares the loss's fast and reference kernels (:func:`kernels_table`).
 
-Timings on shared machines are noisy, and the machine's matmul peak itself moves from minute to
+Timings on shared machines are noisy, and the machine's peak itself moves from minute to
 minute (on the 2-core development VM between ~180 and ~430 GFLOP/s). Every fraction is therefore
-measured side by side: each timed call is bracketed by matmul peak samples, its fraction is its
+measured side by side: each timed call is bracketed by peak samples, its fraction is its
 GFLOP/s over the mean of the two peaks around it, and the table reports medians over the calls.
 """
 
@@ -52,7 +55,15 @@ from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.methods.base import channels_last_batch
 from md4all.methods.build import build_module
 from md4all.ops import KERNELS
-from md4all.timing import PeakSampler, count_flops, fraction_of_peak, median_seconds, side_by_side
+from md4all.timing import (
+    PeakSampler,
+    count_flops,
+    cpu_description,
+    format_fraction,
+    fraction_of_peak,
+    median_seconds,
+    side_by_side,
+)
 
 
 def train_config(overrides: list[str], dataset: str | None = "nuscenes") -> DictConfig:
@@ -154,7 +165,7 @@ def _rows(module: torch.nn.Module, data: dict, batch: int, repeats: int, layout:
         fraction = fraction_of_peak(flops, timed["pairs"])
         rows.append(f"| {name} | {layout} | {seconds * 1e3:.1f} ms | {batch / seconds:.2f} | "
                     f"{flops / 1e9:.2f} | {flops / seconds / 1e9:.1f} | {timed['peak']:.0f} | "
-                    f"{100 * fraction:.0f} % |")
+                    f"{format_fraction(fraction)} |")
     return rows
 
 
@@ -310,11 +321,11 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
             data = channels_last_batch(data)
         rows += _rows(module, data, batch, repeats, layout, layout.endswith("+compile"))
     header = [
-        f"md4all.bench: {width}x{height}, batch {batch}, fp32, {torch.get_num_threads()} threads; "
-        "medians over the calls; each call's fraction is against the 2048² matmul GFLOP/s "
-        "sampled right before and after it",
+        f"md4all.bench: {width}x{height}, batch {batch}, fp32, {cpu_description()}; "
+        "medians over the calls; each call's fraction is against the peak GFLOP/s (the best "
+        "of the probe's GEMMs and oneDNN convolutions) sampled right before and after it",
         "",
-        "| what | layout | time | samples/s | GFLOP | GFLOP/s | matmul peak GFLOP/s | of peak |",
+        "| what | layout | time | samples/s | GFLOP | GFLOP/s | peak GFLOP/s | of peak |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     return "\n".join(header + rows)
@@ -343,7 +354,7 @@ def export_latency(
     """Latency of eager PyTorch fp32 and of the exported models, measured side by side.
 
     The calls are interleaved (eager, onnx, torchscript, aoti, eager, ...) and each is bracketed
-    by matmul peak samples (:func:`side_by_side`), so that load changes on a shared
+    by peak samples (:func:`side_by_side`), so that load changes on a shared
     machine hit every backend and the peak alike; times are medians over ``repeats``, fractions
     the medians of each call's GFLOP/s over its bracketing peak. Eager is
     ``depth_net(image, conditions)`` under ``torch.inference_mode`` (as :func:`run`).
@@ -353,7 +364,7 @@ def export_latency(
         height, width, batch: the input ``[batch,3,height,width]``.
         formats: exported formats to time.
         threads: intra-op threads of onnxruntime; default PyTorch's (``torch.get_num_threads``).
-        peak_gflops: a fixed matmul peak for the ``*_of_peak`` fractions (tests); default the
+        peak_gflops: a fixed peak for the ``*_of_peak`` fractions (tests); default the
             bracketing samples.
 
     Returns:
@@ -377,7 +388,8 @@ def export_latency(
     with tempfile.TemporaryDirectory(prefix="md4all-export-") as folder:
         runners = {fmt: _exported_runner(m, fmt, size, Path(folder), threads)
                    for fmt, m in models.items()}
-        result: dict[str, Any] = {"size": list(size), "batch": batch, "threads": threads}
+        result: dict[str, Any] = {"size": list(size), "batch": batch, "threads": threads,
+                                  "cpu": cpu_description()}
         for name, runner in runners.items():
             result[f"{name}_max_abs_error"] = parity_error(reference, runner, image)
 
@@ -409,7 +421,8 @@ def latency_table(result: dict[str, Any]) -> str:
     height, width = result["size"]
     lines = [
         f"exported depth inference: {width}x{height}, batch {result['batch']}, fp32, "
-        f"{result['threads']} threads, median matmul peak {result['peak_gflops']:.0f} GFLOP/s; "
+        f"{result.get('cpu', cpu_description())}, median peak {result['peak_gflops']:.0f} "
+        "GFLOP/s (the probe's best kernel); "
         "GFLOP/s and of peak count the FLOPs each backend runs (fewer where the decoder's "
         "upsampling is folded into its convolutions)",
         "",
@@ -426,7 +439,7 @@ def latency_table(result: dict[str, Any]) -> str:
         error = "-" if name == "eager" else f"{result[f'{name}_max_abs_error']:.2e}"
         gflop = result[f"{name}_gflop"]
         lines.append(f"| {name} | {ms:.1f} ms | {best:.1f} ms | {speed} | {gflop:.2f} | "
-                     f"{gflop / ms * 1e3:.1f} | {100 * result[f'{name}_of_peak']:.0f} % "
+                     f"{gflop / ms * 1e3:.1f} | {format_fraction(result[f'{name}_of_peak'])} "
                      f"| {error} |")
     return "\n".join(lines)
 
@@ -451,7 +464,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--device", default="cpu",
-                        help="cpu (default: fractions of the matmul peak, both layouts, exported "
+                        help="cpu (default: fractions of the probe's peak, all layouts, exported "
                              "models) or cuda[:N] (step time, samples/s, GPU utilisation)")
     parser.add_argument("--precision", choices=PRECISIONS, default="32-true",
                         help="with --device cuda: 32-true or bf16-mixed (autocast)")
@@ -514,7 +527,7 @@ def kernels_table(height: int, width: int, batch: int, repeats: int) -> str:
     def loss(kernels: str) -> None:
         losses[kernels](frames, disps, poses, K, inv_K, data[keys.POSE_GT])["loss"].backward()
 
-    rows, sampler = [], PeakSampler(n=64, tries=1)  # a token one: no fractions of the peak here
+    rows, sampler = [], PeakSampler(scale=0.05)  # a token one: no fractions of the peak here
     for name, fn in (("photometric error (SSIM + L1)", photometric), ("warp", warp),
                      ("SelfSupervisedLoss", loss)):
         timed = side_by_side({kernels: functools.partial(fn, kernels) for kernels in KERNELS},

@@ -42,7 +42,7 @@ from torch import Tensor, nn
 
 from md4all.geometry.pose import invert_pose
 from md4all.geometry.warping import resample_view
-from md4all.models.trim import trim_padding_taps
+from md4all.trim import trim_padding_taps
 
 #: ``depth_fn(images [1,3,H,W] in [0,1]) -> depth [1,1,H,W]`` in metres.
 DepthFn = Callable[[Tensor], Tensor]
@@ -58,7 +58,7 @@ class FrozenPose:
     """A relative pose net for one condition as a :data:`PoseFn`, traced and frozen (conv and
     batch norm folded, oneDNN on the CPU) per input size at its first call, its convolutions
     trimmed to the kernel taps that meet their input at that size
-    (:func:`md4all.models.trim.trim_padding_taps`); channels_last on the CPU. The same poses to
+    (:func:`md4all.trim.trim_padding_taps`); channels_last on the CPU. The same poses to
     float rounding. Measured in the fused step at 128x64 (quarter-size pose input, the bench's
     pose net, AMD EPYC, 2 cores): eager 2.6 ms, frozen 1.46 ms, frozen and trimmed 0.94-1.13
     ms (2.48 M -> 0.56 M weights).

@@ -25,6 +25,7 @@ from md4all.methods.teacher import check_teacher
 from md4all.models.pretrained import check_encoder_weights
 from md4all.models.weights import is_url
 from md4all.runs import claim_run_dir, is_launched_rank, set_train_depth_gt
+from md4all.speed import choose_speed, first_training_batch, recorded_speed
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +121,12 @@ def train(cfg: DictConfig) -> L.Trainer:
     trainer = instantiate(cfg.trainer, logger=loggers or False,
                           callbacks=instantiate_group(cfg.get("callbacks")))
     module.skip_nonfinite = bool(cfg.run.skip_nonfinite)
-    module.channels_last = bool(cfg.run.channels_last)
-    if cfg.run.compile:
+    speed = choose_speed(cfg.run.channels_last, cfg.run.compile, module,
+                         lambda: first_training_batch(datamodule), trainer.strategy.root_device,
+                         resumed=recorded_speed(cfg.get("ckpt_path")))
+    module.speed = speed
+    module.channels_last = speed.channels_last
+    if speed.compile:
         module.compile_for_training()
     trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     if cfg.get("test_after_fit"):

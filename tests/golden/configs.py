@@ -65,6 +65,11 @@ ADDED = [
                           "pose_downscale": 4, "lag": 1, "pose_every": 2}, (None,)),
     (("eval", "pose_checkpoint"), None, (None,)),
 ]
+#: Defaults changed on purpose: (path, recorded value, value now), for every row.
+CHANGED = [
+    # issue 21: the memory layout is timed per machine (md4all.speed); same values either way
+    (("trainer", "channels_last"), False, "auto"),
+]
 #: Removed keys (they reached a module that never used them, so that presets composed):
 REMOVED = {
     # Supervised on the synthetic world: the self-supervised methods' StepLR / pose ordering.
@@ -121,6 +126,12 @@ def without_removed(values: dict[str, Any]) -> dict[str, Any]:
             for key in path[:-1]:
                 node = node.setdefault(key, {})
             node.setdefault(path[-1], value)  # rows recorded later hold their own value
+    for path, old, new in CHANGED:
+        node = values
+        for key in path[:-1]:
+            node = node.get(key, {})
+        if node.get(path[-1], new) == old:
+            node[path[-1]] = new
     for path, cls in REMOVED.items():
         if not target.endswith("." + cls):
             continue

@@ -1,4 +1,4 @@
-"""The benchmark runs and reports FLOPs, time and the fraction of the matmul peak."""
+"""The benchmark runs and reports FLOPs, time and the fraction of the probe's peak."""
 
 from __future__ import annotations
 
@@ -24,6 +24,25 @@ def test_bench_table_on_a_tiny_input() -> None:
         assert float(row.split("|")[4]) > 0  # samples/s
         gflop = float(row.split("|")[5])
         assert gflop > 0 and re.search(r"\d+ % \|$", row)
+
+
+def test_a_call_faster_than_the_probe_prints_as_a_probe_failure(monkeypatch) -> None:
+    class Slow:  # a probe far below what the network reaches: every fraction is > 100 %
+        fastest = "fake"
+
+        def sample(self) -> float:
+            return 1e-3
+
+    monkeypatch.setattr("md4all.timing.PeakSampler", Slow)
+    table = run(64, 64, 1, repeats=1, overrides=["model/size@model=resnet18_synthetic"],
+                layouts=("NCHW",))
+    rows = [line for line in table.splitlines() if line.startswith(("| training", "| depth"))]
+    assert len(rows) == 2 and all(re.search(r"probe failed \(\d+ % > 100 %\) \|$", row)
+                                  for row in rows)
+    assert "threads" in table.splitlines()[0] and ("AVX" in table or "unknown CPU" in table)
+    result = {"size": [32, 64], "batch": 1, "threads": 1, "cpu": "a CPU", "peak_gflops": 1.0,
+              "eager_ms": 1.0, "eager_best_ms": 1.0, "eager_gflop": 2.0, "eager_of_peak": 2.0}
+    assert "| probe failed (200 % > 100 %) |" in latency_table(result)
 
 
 def test_flop_counter_counts_a_matmul() -> None:

@@ -235,6 +235,33 @@ def test_channels_last_training_runs(tiny_world: Path, tmp_path: Path) -> None:
     assert trainer.global_step == 2 and conv.is_contiguous(memory_format=torch.channels_last)
 
 
+def test_auto_layout_is_measured_recorded_and_kept_on_resume(
+        tiny_world: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """run.channels_last=auto (the default): timed once (cached), saved in the checkpoints,
+    and a resumed run keeps it whatever the cache says now."""
+    from md4all.speed import CHECKPOINT_KEY, ENV_OFF
+
+    monkeypatch.delenv(ENV_OFF)
+    monkeypatch.setenv("MD4ALL_CACHE", str(tmp_path / "cache"))
+    every_step = "callbacks.last_every_n_steps.every_n_train_steps=1"
+    first = train(_cfg(tiny_world, tmp_path / "auto", "trainer.max_steps=2", every_step))
+    chosen = first.lightning_module.speed
+    assert chosen.source == "measured" and set(chosen.seconds) == {"NCHW", "channels_last"}
+    cache = json.loads((tmp_path / "cache" / "speed.json").read_text())
+    assert [entry["choice"] for entry in cache.values()] == [chosen.name]
+    ckpt = tmp_path / "auto" / "checkpoints" / "last.ckpt"
+    recorded = torch.load(ckpt, map_location="cpu", weights_only=True)[CHECKPOINT_KEY]
+    assert recorded == {"channels_last": chosen.channels_last, "compile": False}
+    # the cache now names the other layout: a resumed run still keeps its own
+    other = "NCHW" if chosen.channels_last else "channels_last"
+    (tmp_path / "cache" / "speed.json").write_text(json.dumps(
+        {key: {"choice": other, "seconds": {}} for key in cache}))
+    resumed = train(_cfg(tiny_world, tmp_path / "auto-resumed", "trainer.max_steps=3",
+                         every_step, f"ckpt_path={ckpt}"))
+    assert resumed.lightning_module.speed.source == "resumed"
+    assert resumed.lightning_module.channels_last == chosen.channels_last
+
+
 def test_bf16_mixed_precision_trains(tiny_world: Path, tmp_path: Path) -> None:
     trainer = train(_cfg(tiny_world, tmp_path / "bf16", "trainer.max_steps=2",
                          "trainer.precision=bf16-mixed"))

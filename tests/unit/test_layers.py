@@ -24,7 +24,8 @@ MAX_LINES = 600
 # (every module inside it). A module imports only modules of a lower rank or of its own group;
 # a group is one package of a layer, or the whole layer for the layers of top-level modules.
 LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
-    (0, "bottom", ("ops", "config", "cli", "runs", "checkpoint_io", "callbacks", "io", "loggers", "timing")),
+    (0, "bottom", ("ops", "config", "cli", "runs", "checkpoint_io", "callbacks", "io", "loggers", "timing",
+                   "speed", "trim")),
     (1, "geometry", ("geometry",)),
     (2, "data|models|losses|viz|temporal", ("data", "models", "losses", "viz", "temporal")),
     (3, "eval|translation", ("eval", "translation")),

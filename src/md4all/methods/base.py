@@ -27,6 +27,7 @@ from md4all.data import keys
 from md4all.eval.metrics import DepthMetrics, flip_post_process
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.models.normalization import InputNormalizer
+from md4all.speed import CHECKPOINT_KEY as SPEED_CHECKPOINT_KEY
 
 log = logging.getLogger(__name__)
 
@@ -255,6 +256,15 @@ class DepthMethod(L.LightningModule, ABC):
     #: Set from ``run.channels_last`` (md4all.train): networks and image batches in
     #: channels_last memory format (faster oneDNN convolutions on CPUs; same values).
     channels_last: bool = False
+    #: The run's resolved ``run.channels_last`` / ``run.compile`` (:mod:`md4all.speed`), saved
+    #: in its checkpoints so that a resumed run keeps them; None outside md4all.train.
+    speed: Any = None
+
+    @override
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self.speed is not None:
+            checkpoint[SPEED_CHECKPOINT_KEY] = {"channels_last": bool(self.speed.channels_last),
+                                          "compile": bool(self.speed.compile)}
 
     def predict_disparities(self, batch: Mapping[str, Any]) -> list[Tensor]:
         """Depth-net disparities of the depth input, per scale ``[B,1,h,w]``.

@@ -1,4 +1,4 @@
-"""md4all.models.trim: convolutions trimmed to the taps that meet their input."""
+"""md4all.trim: convolutions trimmed to the taps that meet their input."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from torch import nn
 from md4all.models.normalization import InputNormalizer
 from md4all.models.pose import PoseDecoder, PoseNet
 from md4all.models.resnet import ResNetEncoder
-from md4all.models.trim import trim_padding_taps, used_taps
 from md4all.temporal import FrozenPose
+from md4all.trim import trim_padding_taps, used_taps
 
 
 def _taps_by_brute_force(size: int, kernel: int, stride: int, padding: int) -> set[int]:
