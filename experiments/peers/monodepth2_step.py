@@ -72,6 +72,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1)
     parser.add_argument("--steps", type=int, default=5)
     parser.add_argument("--channels-last", action="store_true")
+    parser.add_argument("--inference", action="store_true",
+                        help="time the depth net's forward instead (encoder + decoder, eval, "
+                             "no_grad), as its test_simple.py runs it")
     args = parser.parse_args()
     sys.path.insert(0, args.repo)
     _stub_modules()
@@ -100,11 +103,23 @@ def main() -> None:
         runner.model_optimizer.step()
         return time.perf_counter() - start
 
+    def infer() -> float:
+        start = time.perf_counter()
+        with torch.no_grad():
+            runner.models["depth"](runner.models["encoder"](inputs[("color", 0, 0)]))
+        return time.perf_counter() - start
+
+    if args.inference:
+        for model in runner.models.values():
+            model.eval()
+        step = infer
+
     for _ in range(2):
         step()
     times = [step() for _ in range(args.steps)]
     layout = "channels_last" if args.channels_last else "NCHW"
-    print(f"monodepth2 training step, {layout}, {args.width}x{args.height}, batch {args.batch}, "
+    what = "depth inference" if args.inference else "training step"
+    print(f"monodepth2 {what}, {layout}, {args.width}x{args.height}, batch {args.batch}, "
           f"{torch.get_num_threads()} threads: median {statistics.median(times) * 1e3:.0f} ms, "
           f"fastest {min(times) * 1e3:.0f} ms")
 

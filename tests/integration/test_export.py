@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -135,6 +136,51 @@ def test_export_entry_point_prints_the_parity(tmp_path: Path, checkpoint: Path,
     assert main([str(checkpoint), "--format", "torchscript", "--out", str(tmp_path / "x.pt"),
                  "--height", "70", "--width", "128"]) == 2
     assert "multiples of 32" in capsys.readouterr().err
+
+
+def test_format_auto_writes_the_fastest_format(tmp_path: Path, checkpoint: Path,
+                                               monkeypatch: pytest.MonkeyPatch,
+                                               capsys: pytest.CaptureFixture) -> None:
+    import md4all.deploy.export as export_module
+
+    formats = ("onnx", "torchscript") if importlib.util.find_spec("onnxruntime") else (
+        "torchscript",)
+    monkeypatch.setattr(export_module, "AUTO_FORMATS", formats)  # AOTInductor: the slow test
+    result = export(checkpoint, "auto", tmp_path / "depth.onnx")
+    assert set(result.timings) == set(formats) and all(t > 0 for t in result.timings.values())
+    assert result.format == min(result.timings, key=result.timings.__getitem__)
+    assert result.path == tmp_path / f"depth{export_module.SUFFIXES[result.format]}"
+    assert result.path.is_file() and result.max_abs_error < 1e-3
+    assert main([str(checkpoint), "--format", "auto", "--out", str(tmp_path / "again")]) == 0
+    assert "written: " + str(tmp_path / "again") in capsys.readouterr().out
+
+
+def test_format_auto_leaves_out_what_cannot_be_built(checkpoint: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    import md4all.deploy.export as export_module
+
+    real = export_module.serialize
+
+    def serialize(model, fmt, *args, **kwargs):  # AOTInductor without a compiler, say
+        if fmt == "aoti":
+            raise RuntimeError("no C++ compiler")
+        return real(model, fmt, *args, **kwargs)
+
+    monkeypatch.setattr(export_module, "serialize", serialize)
+    depth_net = load_depth_net(checkpoint)
+    best, ms = export_module.fastest_format(
+        lambda f: export_module.deployed_model(depth_net, f), SIZE, ("aoti", "torchscript"),
+        timer=lambda calls: {name: 0.5 for name in calls})
+    assert (best, ms) == ("torchscript", {"torchscript": 500.0})
+    with pytest.raises(ExportError, match="no format could be exported"):
+        export_module.fastest_format(lambda f: export_module.deployed_model(depth_net, f), SIZE,
+                                     ("aoti",))
+
+
+@pytest.mark.slow
+def test_format_auto_times_all_three(tmp_path: Path, checkpoint: Path) -> None:
+    result = export(checkpoint, "auto", tmp_path / "depth")
+    assert set(result.timings) == {"onnx", "torchscript", "aoti"} and result.path.is_file()
 
 
 @pytest.mark.slow

@@ -33,8 +33,9 @@ import copy
 import io
 import logging
 import sys
+import tempfile
 import warnings
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,6 +63,7 @@ from md4all.deploy.runtime import AOTI_SUFFIX, load_exported, parity_error
 from md4all.deploy.temporal import export_pose, pose_export_path
 from md4all.io import write_bytes_atomic
 from md4all.temporal import DEFAULT_FUSION
+from md4all.timing import PeakSampler, side_by_side
 
 log = logging.getLogger(__name__)
 
@@ -174,6 +176,8 @@ class ExportResult:
     info: ExportInfo
     max_abs_error: float  # metres, on ``parity_images`` random images
     parity_images: int
+    format: str = ""  # the format written (``--format auto``: the fastest here)
+    timings: dict[str, float] = field(default_factory=dict)  # ``auto``: median ms per format
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -209,14 +213,19 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
         FileExistsError: ``out`` exists and ``overwrite`` is False.
         ExportError: the format, condition or exported model is unusable.
     """
-    if fmt not in FORMATS:
-        raise ExportError(f"format must be one of {FORMATS}, got {fmt!r}")
+    if fmt not in FORMATS and fmt != "auto":
+        raise ExportError(f"format must be one of {FORMATS} or auto, got {fmt!r}")
     out = Path(out)
+    size = _resolve_size(checkpoint, input_size)
+    depth_net = load_depth_net(checkpoint)
+    timings: dict[str, float] = {}
+    if fmt == "auto":  # the fastest here; --out takes its suffix
+        fmt, timings = fastest_format(lambda f: deployed_model(depth_net, f, condition), size)
+        out = out.with_suffix(SUFFIXES[fmt]) if out.suffix in SUFFIXES.values() else Path(
+            f"{out}{SUFFIXES[fmt]}")
     for path in [out] + ([pose_export_path(out)] if with_pose else []):
         if path.exists() and not overwrite:
             raise FileExistsError(f"{path} exists; refusing to overwrite (pass --overwrite)")
-    size = _resolve_size(checkpoint, input_size)
-    depth_net = load_depth_net(checkpoint)
     model = deployed_model(depth_net, fmt, condition)
     if condition is not None and model.condition is None:
         log.warning("--condition %s ignored: the depth net normalises with mode %r",
@@ -237,7 +246,52 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
                                  overwrite)
         log.info("pose net: %s (TorchScript; max abs error vs PyTorch %.3e)",
                  pose_export_path(out), pose_error)
-    return ExportResult(out, info, error, parity_batch)
+    return ExportResult(out, info, error, parity_batch, fmt, timings)
+
+
+#: ``--format auto``: the candidates, timed side by side on this machine (AOTInductor needs a
+#: C++ compiler and ONNX Runtime the export extra: a candidate that cannot be built is skipped).
+AUTO_FORMATS = FORMATS
+
+
+def fastest_format(model_for: Callable[[str], DeployedDepthNet], size: tuple[int, int],
+                   formats: Sequence[str] | None = None, repeats: int = 5,
+                   timer: Callable[[dict[str, Callable[[], object]]], dict[str, float]]
+                   | None = None) -> tuple[str, dict[str, float]]:
+    """The format whose exported depth net runs fastest here, and each one's median ms.
+
+    Every format is serialised, loaded with its runtime and timed round-robin (batch 1, the
+    export size); a format that fails to build or load is logged and left out.
+
+    Args:
+        model_for: the deployed model of a format (folded or not, :func:`deployed_model`).
+        formats: the candidates (default :data:`AUTO_FORMATS`).
+        timer: ``calls -> median seconds`` (default :func:`md4all.timing.side_by_side`).
+    """
+    image = example_images(1, size, seed=3)
+    runners: dict[str, Callable[[], object]] = {}
+    with tempfile.TemporaryDirectory(prefix="md4all-export-auto-") as folder:
+        for fmt in formats or AUTO_FORMATS:
+            model = model_for(fmt)
+            try:
+                path = write_bytes_atomic(Path(folder) / f"depth{SUFFIXES[fmt]}", serialize(
+                    model, fmt, size, model.info(size, source="format auto", fmt=fmt)))
+                runner = load_exported(path)
+            except Exception as error:  # noqa: BLE001 - a missing runtime/compiler: skip it
+                log.warning("--format auto: %s left out (%s)", fmt, str(error).splitlines()[0])
+                continue
+            runners[fmt] = (lambda r=runner: r(image))
+        if not runners:
+            raise ExportError("--format auto: no format could be exported here")
+        if timer is None:
+            timed = side_by_side(runners, repeats, warmup=2, sampler=PeakSampler(scale=0.05))
+            seconds = {fmt: t["seconds"] for fmt, t in timed.items()}
+        else:
+            seconds = timer(runners)
+    best = min(seconds, key=seconds.__getitem__)
+    log.info("--format auto: %s (%s, median of %d calls each, batch 1, %dx%d)", best,
+             ", ".join(f"{f} {t * 1e3:.1f} ms" for f, t in seconds.items()), repeats, *size)
+    return best, {fmt: t * 1e3 for fmt, t in seconds.items()}
 
 
 def serialize(model: DeployedDepthNet, fmt: str, size: tuple[int, int], info: ExportInfo,
@@ -260,7 +314,9 @@ def main(argv: list[str] | None = None) -> int:
                     "AOTInductor package: image "
                     "[B,3,H,W] RGB in [0,1] -> depth [B,1,H,W] in metres.")
     parser.add_argument("checkpoint", help="training checkpoint (.ckpt) or run folder")
-    parser.add_argument("--format", choices=FORMATS, required=True)
+    parser.add_argument("--format", choices=(*FORMATS, "auto"), required=True,
+                        help="auto: time every format here and write the fastest (--out takes "
+                             "its suffix)")
     parser.add_argument("--out", required=True, type=Path, help="file to write (.onnx / .pt / .pt2)")
     parser.add_argument("--condition", choices=CONDITIONS, default=None,
                         help="statistics of a time-dependent (daytime) normalisation")
@@ -282,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
                     input_size=size, opset=args.opset, overwrite=args.overwrite,
                     with_pose=args.with_pose)
     height, width = result.info.input_size
-    print(f"written: {result.path} ({args.format}, input [B,3,{height},{width}], normalisation "
+    print(f"written: {result.path} ({result.format}, input [B,3,{height},{width}], normalisation "
           f"{result.info.normalization}"
           + (f" for {result.info.condition}" if result.info.condition else "") + ")")
     print(f"max abs error vs PyTorch: {result.max_abs_error:.3e} m "
