@@ -72,6 +72,7 @@ from md4all.deploy.model import (
 from md4all.deploy.runtime import EXPORTED_SUFFIXES, load_exported
 from md4all.deploy.temporal import SequenceFusion, TemporalOptions, load_pose_fn
 from md4all.io import VideoReadError, read_image, video_header
+from md4all.speed import inference_layout
 from md4all.temporal import DEFAULT_FUSION, FusedFrame, FusionOptions
 from md4all.viz.colormap import COLORMAPS
 from md4all.viz.depth_outputs import (  # noqa: F401 - depth_to_millimetres: part of the API
@@ -296,9 +297,8 @@ def load_predictor(model: str | Path, device: str = "auto", condition: str | Non
     what = f"{path} ({deployed.normalization}"
     what += f" for {deployed.condition})" if deployed.condition else ")"
 
-    # on the CPU oneDNN's convolutions run faster in channels_last (576x320, 2 cores, side by
-    # side: 102 vs 126 ms a frame; the same values)
-    layout = torch.channels_last if torch_device.type == "cpu" else torch.contiguous_format
+    # on the CPU the faster of NCHW and channels_last here (timed once, cached; same values)
+    layout = inference_layout(deployed, size, torch_device)
     deployed = deployed.to(memory_format=layout)
 
     @torch.inference_mode()

@@ -268,3 +268,51 @@ def choose_speed(channels_last: Any, compile: Any, module: nn.Module,
 
 def _seconds(choice: SpeedChoice) -> str:
     return ", ".join(f"{n} {s * 1e3:.0f} ms" for n, s in choice.seconds.items()) + " per step"
+
+
+def time_inference(model: nn.Module, image: torch.Tensor, repeats: int = 5, warmup: int = 2
+                   ) -> dict[str, float]:
+    """Median seconds of ``model(image)`` in NCHW and in channels_last, round-robin, on copies
+    of ``model`` (inference mode)."""
+    layouts = {"NCHW": torch.contiguous_format, "channels_last": torch.channels_last}
+    copies = {name: copy.deepcopy(model).to(memory_format=layout).eval()
+              for name, layout in layouts.items()}
+    inputs = {name: image.contiguous(memory_format=layout) for name, layout in layouts.items()}
+    times: dict[str, list[float]] = {name: [] for name in layouts}
+    with torch.inference_mode():
+        for round_ in range(warmup + repeats):
+            for name, net in copies.items():
+                start = time.perf_counter()
+                net(inputs[name])
+                if round_ >= warmup:
+                    times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
+def inference_layout(model: nn.Module, size: tuple[int, int], device: torch.device,
+                     cache: Path | None = None,
+                     timer: Callable[[nn.Module, torch.Tensor], dict[str, float]] | None = None
+                     ) -> torch.memory_format:
+    """The memory layout ``md4all.predict`` runs ``model`` (``[B,3,H,W] -> [B,1,H,W]``) in:
+    on the CPU the faster of NCHW and channels_last at ``size`` (timed once per CPU, torch,
+    model class and size, cached with the training choices); elsewhere NCHW.
+    ``MD4ALL_SPEED_AUTO=off``: channels_last on the CPU without timing."""
+    if device.type != "cpu":
+        return torch.contiguous_format
+    if os.environ.get(ENV_OFF, "").lower() in ("off", "0", "false"):
+        return torch.channels_last
+    key = (f"inference | {cpu_description()} | torch {torch.__version__} | "
+           f"{type(model).__name__} | {size[0]}x{size[1]}")
+    path = cache or cache_file()
+    entry = _read_cache(path).get(key)
+    if isinstance(entry, dict) and entry.get("choice") in ("NCHW", "channels_last"):
+        best, source = entry["choice"], "cached"
+    else:
+        image = torch.rand(1, 3, *size, generator=torch.Generator().manual_seed(0))
+        seconds = (timer or time_inference)(model, image)
+        best, source = min(seconds, key=seconds.__getitem__), "measured"
+        _write_cache(path, key, {"choice": best, "seconds": seconds,
+                                 "measured": time.strftime("%Y-%m-%d %H:%M:%S")})
+        source = ", ".join(f"{n} {s * 1e3:.1f} ms" for n, s in seconds.items()) + " a frame"
+    log.info("inference layout: %s (%s; %s)", best, source, path)
+    return torch.channels_last if best == "channels_last" else torch.contiguous_format

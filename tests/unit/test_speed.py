@@ -121,3 +121,24 @@ def test_timing_real_steps_leaves_the_module_and_the_random_state_alone() -> Non
     after = (torch.rand(3), np.random.rand(3), random.random())
     assert torch.equal(after[0], expected[0]) and np.array_equal(after[1], expected[1])
     assert after[2] == expected[2]
+
+
+def test_the_inference_layout_is_the_faster_one_and_cached(measuring, tmp_path: Path) -> None:
+    from md4all.speed import inference_layout, time_inference
+
+    cache, calls = tmp_path / "speed.json", []
+
+    def timer(model, image):
+        calls.append(tuple(image.shape))
+        return {"NCHW": 0.2, "channels_last": 0.1}
+
+    net = torch.nn.Conv2d(3, 1, 3, padding=1)
+    cpu = torch.device("cpu")
+    assert inference_layout(net, (32, 64), cpu, cache, timer) == torch.channels_last
+    assert inference_layout(net, (32, 64), cpu, cache, timer) == torch.channels_last  # cached
+    assert calls == [(1, 3, 32, 64)]
+    assert inference_layout(net, (64, 64), cpu, cache, lambda m, i: {
+        "NCHW": 0.1, "channels_last": 0.2}) == torch.contiguous_format
+    seconds = time_inference(net, torch.rand(1, 3, 32, 64), repeats=1, warmup=0)
+    assert set(seconds) == {"NCHW", "channels_last"} and all(s > 0 for s in seconds.values())
+    assert net.weight.is_contiguous()  # timed on copies
