@@ -7,8 +7,9 @@ a benchmark seeds every (image, corruption, severity) on its own (:func:`corrupt
 The parameters per severity are the published ones (Hendrycks & Dietterich 2019, ImageNet-C;
 Kong et al. 2023, RoboDepth); the implementations are md4all's own, for any image size. Issue
 22 lists 18 corruptions; this module holds the ones written so far (:data:`CORRUPTIONS`), each
-with a known-value test (tests/unit/eval/test_corruptions.py). Not yet: fog, frost, snow,
-motion, glass and zoom blur, elastic transform; and the evaluation over them.
+with a known-value test (tests/unit/eval/test_corruptions.py). Not yet: frost (the benchmark
+blends photographs of frost that md4all does not ship); and the evaluation over them.
+Outputs are float; the benchmark stores 8-bit PNGs (a difference below 1/255).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from collections.abc import Callable
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 Corruption = Callable[[np.ndarray, int, np.random.Generator], np.ndarray]
 
@@ -159,6 +161,172 @@ def defocus_blur(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.n
     return np.clip(blurred.astype(np.float64), 0.0, 1.0)
 
 
+#: ImageNet-C's zoom blur: the zoom factors averaged with the image.
+ZOOM_FACTORS = (np.arange(1, 1.11, 0.01), np.arange(1, 1.16, 0.01), np.arange(1, 1.21, 0.02),
+                np.arange(1, 1.26, 0.02), np.arange(1, 1.31, 0.03))
+#: ImageNet-C's motion blur: (radius, sigma) of the one-sided Gaussian trail (2 radius + 1 taps).
+MOTION = ((10, 3), (15, 5), (15, 8), (15, 12), (20, 15))
+#: ImageNet-C's glass blur: (Gaussian sigma, largest pixel displacement, shuffling passes).
+GLASS = ((0.7, 1, 2), (0.9, 2, 1), (1, 2, 3), (1.1, 3, 2), (1.5, 4, 2))
+#: ImageNet-C's fog: (the fractal's strength, its wibble decay).
+FOG = ((1.5, 2), (2.0, 2), (2.5, 1.7), (2.5, 1.5), (3.0, 1.4))
+#: ImageNet-C's snow: (flake mean, flake sigma, zoom, threshold, blur radius, blur sigma, the
+#: image's weight against its whitened copy).
+SNOW = ((0.1, 0.3, 3, 0.5, 10, 4, 0.8), (0.2, 0.3, 2, 0.5, 12, 4, 0.7),
+        (0.55, 0.3, 4, 0.9, 12, 8, 0.7), (0.55, 0.3, 4.5, 0.85, 12, 8, 0.65),
+        (0.55, 0.3, 2.5, 0.85, 12, 12, 0.55))
+#: The elastic transform of imagecorruptions (any image size): the displacement field's gain;
+#: its smoothing sigma is 1 % of each side, its raw amplitude 0.5 % of the height.
+ELASTIC_ALPHA = (250 * 0.05, 250 * 0.065, 250 * 0.085, 250 * 0.1, 250 * 0.12)
+
+
+def clipped_zoom(x: np.ndarray, factor: float) -> np.ndarray:
+    """The centre ``1/factor`` of ``x`` ``[H,W,C]`` enlarged by ``factor`` (bilinear), cut to
+    ``[H,W]`` from its top-left (as the benchmark's helper)."""
+    height, width = x.shape[:2]
+    crop_h, crop_w = int(np.ceil(height / factor)), int(np.ceil(width / factor))
+    top, left = (height - crop_h) // 2, (width - crop_w) // 2
+    zoomed = ndimage.zoom(x[top:top + crop_h, left:left + crop_w], (factor, factor, 1), order=1)
+    return zoomed[:height, :width]
+
+
+def zoom_blur(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+    """The mean of the image and its :func:`clipped_zoom` at every factor."""
+    factors = _level(ZOOM_FACTORS, severity)
+    total = x.copy()
+    for factor in factors:
+        total += clipped_zoom(x, float(factor))
+    return np.clip(total / (len(factors) + 1), 0.0, 1.0)
+
+
+def _shifted(x: np.ndarray, dx: int, dy: int) -> np.ndarray:
+    """``x`` moved by ``(dx, dy)`` pixels, the uncovered border repeating the edge."""
+    height, width = x.shape[:2]
+    rows = np.clip(np.arange(height) - dy, 0, height - 1)
+    cols = np.clip(np.arange(width) - dx, 0, width - 1)
+    return x[rows][:, cols]
+
+
+def trail_blur(x: np.ndarray, radius: int, sigma: float, angle: float) -> np.ndarray:
+    """A one-sided motion trail: the weighted sum of ``x`` moved by 0 ... 2 radius pixels
+    along ``angle`` (degrees), weights ``exp(-i^2 / 2 sigma^2)`` normalised (the benchmark's
+    replacement of ImageMagick's motion blur)."""
+    taps = 2 * radius + 1
+    weights = np.exp(-np.arange(taps) ** 2 / (2.0 * sigma**2))
+    weights /= weights.sum()
+    sin, cos = np.sin(np.deg2rad(angle)), np.cos(np.deg2rad(angle))
+    out = np.zeros_like(x)
+    for i, weight in enumerate(weights):
+        dy, dx = -int(np.ceil(i * sin - 0.5)), -int(np.ceil(i * cos - 0.5))
+        if abs(dy) >= x.shape[0] or abs(dx) >= x.shape[1]:
+            break  # the trail left the image
+        out += weight * _shifted(x, dx, dy)
+    return out
+
+
+def motion_blur(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+    """:func:`trail_blur` at a random angle in [-45, 45] degrees."""
+    radius, sigma = _level(MOTION, severity)
+    return np.clip(trail_blur(x, radius, sigma, rng.uniform(-45, 45)), 0.0, 1.0)
+
+
+def _gaussian(x: np.ndarray, sigma: float) -> np.ndarray:
+    """Spatial Gaussian smoothing of ``[H,W,C]`` (edge values repeated, 4 sigma)."""
+    return ndimage.gaussian_filter(x, sigma=(sigma, sigma, 0), mode="nearest", truncate=4.0)
+
+
+def glass_blur(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian blur, the 8-bit image's pixels swapped with a random neighbour up to
+    ``delta`` away (bottom-right to top-left, ``passes`` times), Gaussian blur again."""
+    sigma, delta, passes = _level(GLASS, severity)
+    pixels = np.clip(_gaussian(x, sigma) * 255, 0, 255).astype(np.uint8)
+    height, width = pixels.shape[:2]
+    for _ in range(passes):
+        rows, cols = range(height - delta, delta, -1), range(width - delta, delta, -1)
+        offsets = rng.integers(-delta, delta, size=(len(rows), len(cols), 2))
+        for i, h in enumerate(rows):
+            for j, w in enumerate(cols):
+                dx, dy = offsets[i, j]
+                other = (h + dy, w + dx)
+                pixels[h, w], pixels[other] = pixels[other].copy(), pixels[h, w].copy()
+    return np.clip(_gaussian(pixels / 255.0, sigma), 0.0, 1.0)
+
+
+def plasma_fractal(size: int, decay: float, rng: np.random.Generator) -> np.ndarray:
+    """A ``[size, size]`` diamond-square height map in [0, 1] (``size`` a power of two): each
+    step sets the midpoints to their neighbours' mean plus uniform noise whose amplitude
+    shrinks by ``decay`` per level (amplitude 100 * U(-100, 100) at the first)."""
+    if size < 2 or size & (size - 1):
+        raise ValueError(f"size must be a power of two >= 2, got {size}")
+    grid = np.zeros((size, size))
+    step, wibble = size, 100.0
+
+    def noisy_mean(total: np.ndarray) -> np.ndarray:
+        return total / 4 + wibble * rng.uniform(-wibble, wibble, total.shape)
+
+    while step >= 2:
+        half = step // 2
+        corners = grid[0:size:step, 0:size:step]
+        square = corners + np.roll(corners, -1, axis=0)
+        square = square + np.roll(square, -1, axis=1)
+        grid[half:size:step, half:size:step] = noisy_mean(square)
+        centres = grid[half:size:step, half:size:step]
+        corners = grid[0:size:step, 0:size:step]
+        left = centres + np.roll(centres, 1, axis=0) + corners + np.roll(corners, -1, axis=1)
+        grid[0:size:step, half:size:step] = noisy_mean(left)
+        top = centres + np.roll(centres, 1, axis=1) + corners + np.roll(corners, -1, axis=0)
+        grid[half:size:step, 0:size:step] = noisy_mean(top)
+        step //= 2
+        wibble /= decay
+    grid -= grid.min()
+    return grid / grid.max()
+
+
+def fog(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+    """A :func:`plasma_fractal` haze of ``strength`` added, the result rescaled by
+    ``max / (max + strength)``."""
+    strength, decay = _level(FOG, severity)
+    height, width = x.shape[:2]
+    size = 1 << max(1, (max(height, width) - 1).bit_length())
+    haze = plasma_fractal(size, decay, rng)[:height, :width, None]
+    top = x.max()
+    return np.clip((x + strength * haze) * top / (top + strength), 0.0, 1.0)
+
+
+def snow(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+    """Flakes (thresholded, zoomed Gaussian noise, streaked by :func:`trail_blur` at -135 ...
+    -45 degrees, 8-bit) over the image blended with its whitened grey, the streaks added twice
+    (the second copy turned 180 degrees)."""
+    mean, spread, zoom, threshold, radius, sigma, keep = _level(SNOW, severity)
+    height, width = x.shape[:2]
+    flakes = clipped_zoom(rng.normal(mean, spread, (height, width))[..., None], zoom)
+    flakes[flakes < threshold] = 0
+    flakes = np.clip(flakes[..., 0], 0, 1)
+    flakes = trail_blur(flakes[..., None], radius, sigma, rng.uniform(-135, -45))
+    flakes = np.rint(flakes * 255) / 255
+    grey = cv2.cvtColor(x.astype(np.float32), cv2.COLOR_RGB2GRAY)[..., None].astype(np.float64)
+    x = keep * x + (1 - keep) * np.maximum(x, grey * 1.5 + 0.5)
+    return np.clip(x + flakes + np.rot90(flakes, k=2), 0.0, 1.0)
+
+
+def elastic_transform(x: np.ndarray, severity: int, rng: np.random.Generator) -> np.ndarray:
+    """Every pixel read from a smoothly displaced position (bilinear, mirrored borders): the
+    displacements uniform noise of amplitude 0.5 % of the height, smoothed by a Gaussian of
+    1 % of each side (3 sigma) and scaled by ``alpha``."""
+    alpha = _level(ELASTIC_ALPHA, severity)
+    height, width = x.shape[:2]
+    sigma = (height * 0.01, width * 0.01)
+    amplitude = height * 0.005
+    dx, dy = (ndimage.gaussian_filter(rng.uniform(-amplitude, amplitude, (height, width)),
+                                      sigma, mode="reflect", truncate=3) * alpha
+              for _ in range(2))
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float64)
+    coordinates = np.stack([yy + dy, xx + dx])
+    channels = [ndimage.map_coordinates(x[..., c], coordinates, order=1, mode="reflect")
+                for c in range(x.shape[-1])]
+    return np.clip(np.stack(channels, axis=-1), 0.0, 1.0)
+
+
 #: The corruptions written so far, by the benchmark's names.
 CORRUPTIONS: dict[str, Corruption] = {
     "brightness": brightness,
@@ -172,6 +340,12 @@ CORRUPTIONS: dict[str, Corruption] = {
     "iso_noise": iso_noise,
     "pixelate": pixelate,
     "jpeg_compression": jpeg_compression,
+    "zoom_blur": zoom_blur,
+    "motion_blur": motion_blur,
+    "glass_blur": glass_blur,
+    "fog": fog,
+    "snow": snow,
+    "elastic_transform": elastic_transform,
 }
 
 

@@ -140,3 +140,75 @@ def test_corrupt_is_seeded_and_checks_its_input() -> None:
         corrupt(x[..., :1], "contrast", 1, seed=0)
     with pytest.raises(ValueError, match="severity must be 1-5"):
         corrupt(x, "contrast", 6, seed=0)
+
+
+def test_zoom_blur_keeps_a_flat_image_and_zooms_about_the_centre() -> None:
+    flat = np.full((12, 20, 3), 0.3)
+    np.testing.assert_allclose(C.zoom_blur(flat, 5, _rng()), flat, atol=1e-12)
+    x = _ramp(8, 8)
+    np.testing.assert_allclose(C.clipped_zoom(x, 1.0), x)
+    doubled = C.clipped_zoom(x, 2.0)  # the centre 4x4 enlarged to 8x8
+    assert doubled.shape == x.shape
+    np.testing.assert_allclose(doubled[0, 0], x[2, 2], atol=1e-12)
+    np.testing.assert_allclose(doubled[-1, -1], x[5, 5], atol=1e-12)
+
+
+def test_the_motion_trail_has_the_gaussian_weights_along_its_angle() -> None:
+    dot = np.zeros((9, 15, 1))
+    dot[4, 10] = 1.0
+    out = C.trail_blur(dot, 2, 1.0, angle=0.0)[..., 0]  # taps 0..4 to the left
+    weights = np.exp(-np.arange(5) ** 2 / 2.0)
+    np.testing.assert_allclose(out[4, 10 - np.arange(5)], weights / weights.sum())
+    assert out.sum() == pytest.approx(1.0)
+    down = C.trail_blur(dot, 2, 1.0, angle=90.0)[..., 0]  # along the rows
+    np.testing.assert_allclose(down[4 - np.arange(5), 10], weights / weights.sum(), atol=1e-12)
+    flat = np.full((48, 48, 3), 0.6)  # larger than the 41-tap trail of severity 5
+    np.testing.assert_allclose(C.motion_blur(flat, 5, _rng()), flat, atol=1e-12)
+    # a trail longer than the image stops at its border (the benchmark's rule): darker
+    assert C.motion_blur(flat[:10, :12], 5, _rng()).max() < 0.6
+
+
+def test_glass_blur_only_moves_pixels_about() -> None:
+    flat = np.full((16, 16, 3), 0.4)
+    np.testing.assert_allclose(C.glass_blur(flat, 5, _rng()), flat, atol=1e-12)
+    x = _ramp(16, 24)
+    out = C.glass_blur(x, 1, _rng())
+    assert out.mean() == pytest.approx(x.mean(), abs=0.01) and not np.allclose(out, x)
+
+
+def test_the_plasma_fractal_spans_zero_to_one_and_decays() -> None:
+    rough = C.plasma_fractal(64, 1.4, _rng())
+    smooth = C.plasma_fractal(64, 2.0, _rng())
+    for grid in (rough, smooth):
+        assert grid.shape == (64, 64) and grid.min() == 0.0 and grid.max() == 1.0
+    gradient = [np.abs(np.diff(g, axis=1)).mean() for g in (rough, smooth)]
+    assert gradient[0] > gradient[1]
+    with pytest.raises(ValueError, match="power of two"):
+        C.plasma_fractal(48, 2.0, _rng())
+
+
+def test_fog_lifts_towards_a_haze_under_the_image_maximum() -> None:
+    x = np.full((20, 30, 3), 0.5)
+    for severity, (strength, _) in enumerate(C.FOG, start=1):
+        out = C.fog(x, severity, _rng())
+        assert out.min() >= 0.5 * 0.5 / (0.5 + strength) - 1e-12 and out.max() <= 0.5 + 1e-12
+        assert np.ptp(out) > 0.05  # a visible haze, not a constant
+
+
+def test_snow_adds_flakes_over_the_whitened_image() -> None:
+    x = _ramp(32, 48) * 0.5
+    for severity in (1, 5):
+        keep = C.SNOW[severity - 1][6]
+        grey = (x * [0.299, 0.587, 0.114]).sum(axis=-1, keepdims=True)
+        base = np.clip(keep * x + (1 - keep) * np.maximum(x, grey * 1.5 + 0.5), 0, 1)
+        out = C.snow(x, severity, _rng())
+        assert (out >= base - 1e-4).all() and (out > base + 0.01).any()
+
+
+def test_the_elastic_transform_displaces_a_little() -> None:
+    flat = np.full((40, 60, 3), 0.7)
+    np.testing.assert_allclose(C.elastic_transform(flat, 5, _rng()), flat, atol=1e-12)
+    ramp = np.broadcast_to(np.linspace(0, 1, 60)[None, :, None], (40, 60, 3)).copy()
+    moved = C.elastic_transform(ramp, 5, _rng())
+    shift = np.abs(moved - ramp)[5:-5, 5:-5].max() * 59  # in pixels along the ramp
+    assert 0 < shift < 40 * 0.005 * 250 * 0.12
