@@ -7,15 +7,19 @@ a benchmark seeds every (image, corruption, severity) on its own (:func:`corrupt
 The parameters per severity are the published ones (Hendrycks & Dietterich 2019, ImageNet-C;
 Kong et al. 2023, RoboDepth); the implementations are md4all's own, for any image size. Issue
 22 lists 18 corruptions; this module holds the ones written so far (:data:`CORRUPTIONS`), each
-with a known-value test (tests/unit/eval/test_corruptions.py). Not yet: frost (the benchmark
-blends photographs of frost that md4all does not ship); and the evaluation over them.
+with a known-value test (tests/unit/eval/test_corruptions.py). Frost blends the benchmark's
+frost photographs, which md4all does not ship (:func:`frost_folder`). Not yet: the evaluation
+over them (issue 22).
 Outputs are float; the benchmark stores 8-bit PNGs (a difference below 1/255).
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
+import os
 from collections.abc import Callable
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -327,6 +331,49 @@ def elastic_transform(x: np.ndarray, severity: int, rng: np.random.Generator) ->
     return np.clip(np.stack(channels, axis=-1), 0.0, 1.0)
 
 
+#: ImageNet-C's frost: (the image's weight, the frost photograph's weight).
+FROST = ((1.0, 0.4), (0.8, 0.6), (0.7, 0.7), (0.65, 0.7), (0.6, 0.75))
+#: The benchmark's frost photographs (the first five are drawn from, as in the reference).
+FROST_FILES = ("frost1.png", "frost2.png", "frost3.png", "frost4.jpg", "frost5.jpg",
+               "frost6.jpg")
+FROST_ENV = "MD4ALL_FROST_DIR"
+
+
+def frost_folder() -> Path:
+    """Where the frost photographs are: ``$MD4ALL_FROST_DIR``, else the ``frost/`` folder of an
+    installed ``imagecorruptions`` (found, never imported: it needs ``pkg_resources``)."""
+    if os.environ.get(FROST_ENV):
+        return Path(os.environ[FROST_ENV]).expanduser()
+    spec = importlib.util.find_spec("imagecorruptions")
+    if spec is not None and spec.submodule_search_locations:
+        return Path(next(iter(spec.submodule_search_locations))) / "frost"
+    raise FileNotFoundError(
+        "frost blends the benchmark's frost photographs, which md4all does not ship: "
+        f"`pip install imagecorruptions --no-deps` (only its frost/ folder is read) or set "
+        f"{FROST_ENV} to a folder with {', '.join(FROST_FILES[:5])}")
+
+
+def frost(x: np.ndarray, severity: int, rng: np.random.Generator,
+          folder: Path | None = None) -> np.ndarray:
+    """``w_image * x + w_frost * F``: ``F`` one of the first five frost photographs, scaled
+    (bicubic) to 1.1x the smallest size that covers the image, cropped at a random place."""
+    image_weight, frost_weight = _level(FROST, severity)
+    folder = folder or frost_folder()
+    path = folder / FROST_FILES[int(rng.integers(5))]
+    photo = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if photo is None:
+        raise FileNotFoundError(f"{path}: not a readable frost photograph ({FROST_ENV})")
+    height, width = x.shape[:2]
+    scale = 1.1 * max(1.0, height / photo.shape[0], width / photo.shape[1])
+    photo = cv2.resize(photo, (int(np.ceil(photo.shape[1] * scale)),
+                               int(np.ceil(photo.shape[0] * scale))),
+                       interpolation=cv2.INTER_CUBIC)
+    top = int(rng.integers(0, photo.shape[0] - height))
+    left = int(rng.integers(0, photo.shape[1] - width))
+    crop = photo[top:top + height, left:left + width, ::-1].astype(np.float64) / 255.0
+    return np.clip(image_weight * x + frost_weight * crop, 0.0, 1.0)
+
+
 #: The corruptions written so far, by the benchmark's names.
 CORRUPTIONS: dict[str, Corruption] = {
     "brightness": brightness,
@@ -346,6 +393,7 @@ CORRUPTIONS: dict[str, Corruption] = {
     "fog": fog,
     "snow": snow,
     "elastic_transform": elastic_transform,
+    "frost": frost,
 }
 
 

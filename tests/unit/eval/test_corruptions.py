@@ -124,7 +124,18 @@ def test_defocus_is_a_normalised_disk() -> None:
         1.0, abs=1e-4)
 
 
-def test_corrupt_is_seeded_and_checks_its_input() -> None:
+@pytest.fixture
+def frost_photos(tmp_path, monkeypatch):
+    """Flat stand-ins for the benchmark's frost photographs (one grey level each, BGR)."""
+    import cv2
+
+    for i, name in enumerate(C.FROST_FILES):
+        cv2.imwrite(str(tmp_path / name), np.full((20, 30, 3), 40 * (i + 1), np.uint8))
+    monkeypatch.setenv(C.FROST_ENV, str(tmp_path))
+    return tmp_path
+
+
+def test_corrupt_is_seeded_and_checks_its_input(frost_photos) -> None:
     x = _ramp()
     for name in CORRUPTIONS:
         first = corrupt(x, name, 3, seed=corruption_seed("img", name, 3))
@@ -212,3 +223,18 @@ def test_the_elastic_transform_displaces_a_little() -> None:
     moved = C.elastic_transform(ramp, 5, _rng())
     shift = np.abs(moved - ramp)[5:-5, 5:-5].max() * 59  # in pixels along the ramp
     assert 0 < shift < 40 * 0.005 * 250 * 0.12
+
+
+def test_frost_blends_a_cropped_frost_photograph(frost_photos, monkeypatch) -> None:
+    x = np.full((32, 48, 3), 0.5)  # larger than the photographs: they are scaled up
+    for severity, (w_image, w_frost) in enumerate(C.FROST, start=1):
+        out = corrupt(x, "frost", severity, seed=severity)
+        levels = {round(float(v), 4) for v in np.unique((out - w_image * 0.5) / w_frost * 255)}
+        assert len(levels) == 1 and levels.pop() in {40.0, 80.0, 120.0, 160.0, 200.0}
+    monkeypatch.setenv(C.FROST_ENV, str(frost_photos / "nowhere"))
+    with pytest.raises(FileNotFoundError, match="nowhere.*frost"):
+        corrupt(x, "frost", 1, seed=0)
+    monkeypatch.delenv(C.FROST_ENV)
+    monkeypatch.setattr(C.importlib.util, "find_spec", lambda name: None)
+    with pytest.raises(FileNotFoundError, match="pip install imagecorruptions --no-deps"):
+        corrupt(x, "frost", 1, seed=0)
