@@ -54,3 +54,14 @@ eval:
     pose_every: 2           # the pose net on every n-th frame pair, constant velocity between
   # The fusion's pose net: null = the checkpoint's own, else its DD teacher's.
   pose_checkpoint: null
+  # The corruption benchmark (md4all.eval.robustness): names=[all] (the 18 of KITTI-C) or a list
+  # evaluates the clean split and every corruption at every severity, each key frame corrupted
+  # at its original resolution (seeded per frame); writes corruptions.json/md/tex/png.
+  corruptions:
+    names: null             # null: off; [all] or e.g. [fog, dark]
+    severities: [1, 2, 3, 4, 5]
+    frames: null            # evenly spaced key frames per pass (null: the whole split)
+    condition: null         # only frames of this condition, e.g. day-clear (clean images)
+    median_scaling: false   # score median-scaled depth (self-supervised rows without scale)
+    seed: 0
+    baseline: null          # a baseline's corruptions.json (or its run folder): CE and mCE

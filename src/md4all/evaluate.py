@@ -23,6 +23,7 @@ import logging
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import torch
 from hydra.utils import instantiate
@@ -34,10 +35,19 @@ from md4all.checkpoint_io import validate_checkpoint
 from md4all.cli import hydra_entry_point
 from md4all.data import keys
 from md4all.data.conditions import EVAL_GROUPS, groups_of
+from md4all.data.transforms import SampleTransform
 from md4all.eval.evaluator import ProtocolEvaluator
 from md4all.eval.metrics import MODES, cap_name
 from md4all.eval.reference import best_constant_depth
 from md4all.eval.results import CHECKPOINT_RECORD, headline_keys, protocol_table, write_metrics
+from md4all.eval.robustness import (
+    CorruptionOptions,
+    evaluate_corruptions,
+    load_results,
+    markdown_table,
+    summarise,
+    write_corruption_report,
+)
 from md4all.eval.sequences import evaluate_sequences, temporal_table, write_temporal
 from md4all.io import write_bytes_atomic
 from md4all.methods.build import CHECKPOINT_CHOICES, load_module, pose_net_of, resolve_checkpoint
@@ -115,6 +125,7 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     module = load_module(checkpoint, **overrides)
     # eval.temporal: its options and pose net are checked before the protocol pass runs
     temporal = temporal_setup(cfg, module) if cfg.eval.get("temporal") else None
+    corruption = corruption_setup(cfg)
     run_dir = Path(cfg.paths.run_dir)  # claimed once the checkpoint has loaded safely
     if not is_launched_rank():  # with trainer=ddp, rank 0 claims the folder and writes results
         run_dir = claim_run_dir(run_dir, cfg)
@@ -143,7 +154,44 @@ def evaluate(cfg: DictConfig) -> dict[str, float]:
     print(f"\nwritten: {json_path} (+ metrics.csv, metrics.md)")
     if temporal is not None:
         evaluate_temporal(cfg, module, *temporal, run_dir)
+    if corruption is not None:
+        evaluate_robustness(cfg, module, datamodule, *corruption, run_dir)
     return results
+
+
+def corruption_setup(cfg: DictConfig) -> tuple[CorruptionOptions, dict | None] | None:
+    """``eval.corruptions``' options and baseline results (checked before any pass), or None."""
+    node = cfg.eval.get("corruptions")
+    if node is None or node.get("names") is None:
+        return None
+    values = OmegaConf.to_container(node, resolve=True)
+    baseline = values.pop("baseline", None)
+    names = values.pop("names")
+    try:
+        options = CorruptionOptions(names=tuple([names] if isinstance(names, str) else names),
+                                    severities=tuple(values.pop("severities")), **values)
+        options.corruption_names()
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"eval.corruptions: {error}") from error
+    return options, (load_results(baseline) if baseline else None)
+
+
+def evaluate_robustness(cfg: DictConfig, module: nn.Module, datamodule: Any,
+                        options: CorruptionOptions, baseline: dict | None, run_dir: Path) -> dict:
+    """``eval.corruptions``: the split clean and corrupted; writes corruptions.json/md/tex/png."""
+    factory = datamodule.factories[cfg.split]
+    conditions = datamodule.dataset(cfg.split).conditions_of_items()
+    module.to(device="cpu").eval()
+    results = evaluate_corruptions(module, factory, SampleTransform(datamodule.height,
+                                                                    datamodule.width),
+                                   conditions, options, float(cfg.dataset.eval.min_depth),
+                                   float(cfg.dataset.eval.max_depth))
+    summary = summarise(results, baseline)
+    title = (f"{cfg.dataset.name} {cfg.split}: corruptions"
+             + (f" ({options.condition} frames)" if options.condition else ""))
+    written = write_corruption_report(run_dir, results, summary, title)
+    print("\n" + markdown_table(results, summary, title) + f"written: {written[0]} (+ .md, .tex, .png)")
+    return summary
 
 
 def temporal_setup(cfg: DictConfig, module: nn.Module) -> tuple[nn.Module, FusionOptions]:

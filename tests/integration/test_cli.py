@@ -102,6 +102,28 @@ def test_last_ckpt_is_the_end_of_training(tiny_world: Path, tmp_path: Path) -> N
     assert last["global_step"] == 12
 
 
+def test_evaluate_corruptions_writes_the_benchmark(trained_run: Path, tiny_world: Path) -> None:
+    common = [f"checkpoint={trained_run}", "dataset=synthetic", *FAST,
+              f"paths.data_dir={tiny_world.parents[1]}", "split=val", "eval.flip=false",
+              "eval.print_modes=[raw]", "eval.corruptions.names=[fog,gaussian_noise]",
+              "eval.corruptions.severities=[1,5]", "eval.corruptions.frames=2",
+              "eval.corruptions.condition=day-clear"]
+    first = trained_run.parent / "evaluate-corruptions"
+    out = run_module("md4all.evaluate", *common, f"hydra.run.dir={first}", cwd=trained_run.parent)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    results = json.loads((first / "corruptions.json").read_text())["results"]
+    assert results["frames"] == 2 and set(results["corrupted"]) == {"fog", "gaussian_noise"}
+    assert set(results["corrupted"]["fog"]) == {"1", "5"}
+    assert all((first / f"corruptions.{ext}").is_file() for ext in ("md", "tex", "png"))
+    # against itself as the baseline: every CE is 100 %
+    second = trained_run.parent / "evaluate-corruptions-ce"
+    out = run_module("md4all.evaluate", *common, f"eval.corruptions.baseline={first}",
+                     f"hydra.run.dir={second}", cwd=trained_run.parent)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    summary = json.loads((second / "corruptions.json").read_text())["summary"]
+    assert summary["mCE"] == pytest.approx(100.0)
+
+
 def test_evaluate_temporal_writes_per_frame_and_fused(trained_run: Path, tiny_world: Path) -> None:
     eval_dir = trained_run.parent / "evaluate-temporal"
     out = run_module("md4all.evaluate", f"checkpoint={trained_run}", "dataset=synthetic", *FAST,
