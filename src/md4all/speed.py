@@ -189,7 +189,10 @@ def recorded_speed(ckpt_path: str | Path | None) -> SpeedChoice | None:
     None: a resumed run keeps its layout and compile, so that it continues exactly."""
     if not ckpt_path or not Path(ckpt_path).is_file():
         return None
-    checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True, mmap=True)
+    try:  # memory-mapped where the format allows (the zip format), else read
+        checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True, mmap=True)
+    except RuntimeError:
+        checkpoint = torch.load(ckpt_path, map_location="cpu", weights_only=True)
     entry = checkpoint.get(CHECKPOINT_KEY) if isinstance(checkpoint, dict) else None
     if not isinstance(entry, dict):
         return None
