@@ -64,6 +64,10 @@ ADDED = [
     (("eval", "fusion"), {"prior_weight": 0.8, "depth_tolerance": 0.3, "photo_tolerance": 0.3,
                           "pose_downscale": 4, "lag": 1, "pose_every": 2}, (None,)),
     (("eval", "pose_checkpoint"), None, (None,)),
+    # issue 22: the corruption benchmark (off)
+    (("eval", "corruptions"), {"names": None, "severities": [1, 2, 3, 4, 5], "frames": None,
+                               "condition": None, "median_scaling": False, "seed": 0,
+                               "baseline": None}, (None,)),
 ]
 #: Defaults changed on purpose: (path, recorded value, value now), for every row.
 CHANGED = [
