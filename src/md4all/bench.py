@@ -40,16 +40,15 @@ from typing import Any
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
-from torch import Tensor, nn
+from torch import nn
 
 from md4all.cli import UserError, entry_point
 from md4all.config import conf_dir
 from md4all.data import keys
-from md4all.deploy.export import FORMATS, SUFFIXES, deployed_model, serialize
+from md4all.deploy.export import FORMATS, deployed_model, exported_runner
 from md4all.deploy.model import DeployedDepthNet, check_input_size, example_images
-from md4all.deploy.runtime import default_threads, load_exported, parity_error
+from md4all.deploy.runtime import default_threads, parity_error
 from md4all.geometry.warping import warp_image
-from md4all.io import write_bytes_atomic
 from md4all.losses.photometric import key_statistics, photometric_error
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.methods.base import channels_last_batch
@@ -331,13 +330,6 @@ def run(height: int, width: int, batch: int, repeats: int, overrides: list[str],
     return "\n".join(header + rows)
 
 
-def _exported_runner(model: DeployedDepthNet, fmt: str, size: tuple[int, int], folder: Path,
-                     threads: int) -> Callable[[Tensor], Tensor]:
-    info = model.info(size, source="export_latency", fmt=fmt)
-    path = write_bytes_atomic(folder / f"depth{SUFFIXES[fmt]}", serialize(model, fmt, size, info))
-    return load_exported(path, threads=threads)
-
-
 def export_latency(
     depth_net: nn.Module,
     *,
@@ -386,7 +378,7 @@ def export_latency(
         flops = {"eager": count_flops(lambda: depth_net(image, conditions))}
         flops.update({fmt: count_flops(lambda m=m: m(image)) for fmt, m in models.items()})
     with tempfile.TemporaryDirectory(prefix="md4all-export-") as folder:
-        runners = {fmt: _exported_runner(m, fmt, size, Path(folder), threads)
+        runners = {fmt: exported_runner(m, fmt, size, Path(folder), threads)
                    for fmt, m in models.items()}
         result: dict[str, Any] = {"size": list(size), "batch": batch, "threads": threads,
                                   "cpu": cpu_description()}

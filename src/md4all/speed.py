@@ -27,9 +27,11 @@ from typing import Any
 
 import numpy as np
 import torch
+from lightning.fabric.utilities.apply_func import move_data_to_device
 from torch import nn
 
 from md4all.io import write_bytes_atomic
+from md4all.methods.base import SPEED_CHECKPOINT_KEY, channels_last_batch
 from md4all.timing import cpu_description
 
 log = logging.getLogger(__name__)
@@ -124,20 +126,6 @@ StepTimer = Callable[[dict[str, tuple[bool, bool]], nn.Module, Mapping[str, Any]
                      dict[str, float]]
 
 
-def _to(batch: Any, device: torch.device, channels_last: bool) -> Any:
-    """``batch`` on ``device``, its ``[B,C,H,W]`` float tensors channels_last if asked."""
-    if isinstance(batch, torch.Tensor):
-        batch = batch.to(device)
-        if channels_last and batch.dim() == 4 and batch.is_floating_point():
-            batch = batch.contiguous(memory_format=torch.channels_last)
-        return batch
-    if isinstance(batch, Mapping):
-        return type(batch)((k, _to(v, device, channels_last)) for k, v in batch.items())
-    if isinstance(batch, (list, tuple)):
-        return type(batch)(_to(v, device, channels_last) for v in batch)
-    return batch
-
-
 def time_training_steps(configs: dict[str, tuple[bool, bool]], module: nn.Module,
                         batch: Mapping[str, Any], steps: int = 3, warmup: int = 2,
                         device: torch.device | None = None) -> dict[str, float]:
@@ -158,7 +146,8 @@ def time_training_steps(configs: dict[str, tuple[bool, bool]], module: nn.Module
                 copy_.compile_for_training()
             configured = copy_.configure_optimizers()
             optimizer = configured["optimizer"] if isinstance(configured, dict) else configured
-            runs[name] = (copy_, optimizer, _to(batch, device, channels_last))
+            data = move_data_to_device(batch, device)
+            runs[name] = (copy_, optimizer, channels_last_batch(data) if channels_last else data)
 
         def step(name: str) -> float:
             net, optimizer, data = runs[name]
@@ -200,10 +189,15 @@ def recorded_speed(ckpt_path: str | Path | None) -> SpeedChoice | None:
 
 
 #: The checkpoint key of the choice (written by the methods' ``on_save_checkpoint``).
-CHECKPOINT_KEY = "md4all_speed"
+CHECKPOINT_KEY = SPEED_CHECKPOINT_KEY
 #: ``MD4ALL_SPEED_AUTO=off`` (the test suite, CI): ``auto`` means NCHW without compile and
 #: nothing is measured.
 ENV_OFF = "MD4ALL_SPEED_AUTO"
+
+
+def _timing_off() -> bool:
+    """``MD4ALL_SPEED_AUTO=off`` (or 0 / false): nothing is timed."""
+    return os.environ.get(ENV_OFF, "").lower() in ("off", "0", "false")
 
 
 def first_training_batch(datamodule: Any) -> Mapping[str, Any]:
@@ -236,7 +230,7 @@ def choose_speed(channels_last: Any, compile: Any, module: nn.Module,
                              resumed.compile if comp == AUTO else bool(comp), source="resumed")
         log.info("speed=auto: %s (the resumed run's)", choice.name)
         return choice
-    if os.environ.get(ENV_OFF, "").lower() in ("off", "0", "false"):
+    if _timing_off():
         return SpeedChoice(False if cl == AUTO else bool(cl), False if comp == AUTO else bool(comp),
                            source="off")
     device = device or torch.device("cpu")
@@ -302,7 +296,7 @@ def inference_layout(model: nn.Module, size: tuple[int, int], device: torch.devi
     ``MD4ALL_SPEED_AUTO=off``: channels_last on the CPU without timing."""
     if device.type != "cpu":
         return torch.contiguous_format
-    if os.environ.get(ENV_OFF, "").lower() in ("off", "0", "false"):
+    if _timing_off():
         return torch.channels_last
     key = (f"inference | {cpu_description()} | torch {torch.__version__} | "
            f"{type(model).__name__} | {size[0]}x{size[1]}")

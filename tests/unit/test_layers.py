@@ -25,7 +25,7 @@ MAX_LINES = 600
 # a group is one package of a layer, or the whole layer for the layers of top-level modules.
 LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (0, "bottom", ("ops", "config", "cli", "runs", "checkpoint_io", "callbacks", "io", "loggers", "timing",
-                   "speed", "trim")),
+                   "trim")),
     (1, "geometry", ("geometry",)),
     (2, "data|models|losses|viz|temporal", ("data", "models", "losses", "viz", "temporal")),
     (3, "eval|translation", ("eval", "translation")),
@@ -42,6 +42,7 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
             "translate",
             "report",
             "bench",
+            "speed",  # run.channels_last/compile = auto: times the methods' training steps
             "experiments",
             "convert",
             "check",

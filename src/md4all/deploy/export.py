@@ -254,6 +254,14 @@ def export(checkpoint: str | Path, fmt: str, out: str | Path, *, condition: str 
 AUTO_FORMATS = FORMATS
 
 
+def exported_runner(model: DeployedDepthNet, fmt: str, size: tuple[int, int], folder: Path,
+                    threads: int | None = None) -> Callable[[Tensor], Tensor]:
+    """``model`` serialised as ``fmt`` into ``folder`` and loaded with its runtime."""
+    info = model.info(size, source=f"{fmt} timing", fmt=fmt)
+    path = write_bytes_atomic(folder / f"depth{SUFFIXES[fmt]}", serialize(model, fmt, size, info))
+    return load_exported(path, threads=threads)
+
+
 def fastest_format(model_for: Callable[[str], DeployedDepthNet], size: tuple[int, int],
                    formats: Sequence[str] | None = None, repeats: int = 5,
                    timer: Callable[[dict[str, Callable[[], object]]], dict[str, float]]
@@ -272,11 +280,8 @@ def fastest_format(model_for: Callable[[str], DeployedDepthNet], size: tuple[int
     runners: dict[str, Callable[[], object]] = {}
     with tempfile.TemporaryDirectory(prefix="md4all-export-auto-") as folder:
         for fmt in formats or AUTO_FORMATS:
-            model = model_for(fmt)
             try:
-                path = write_bytes_atomic(Path(folder) / f"depth{SUFFIXES[fmt]}", serialize(
-                    model, fmt, size, model.info(size, source="format auto", fmt=fmt)))
-                runner = load_exported(path)
+                runner = exported_runner(model_for(fmt), fmt, size, Path(folder))
             except Exception as error:  # noqa: BLE001 - a missing runtime/compiler: skip it
                 log.warning("--format auto: %s left out (%s)", fmt, str(error).splitlines()[0])
                 continue

@@ -12,6 +12,7 @@ corruptions, in percent.
 
 from __future__ import annotations
 
+import io
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -242,7 +243,7 @@ def severity_figure(results: Mapping[str, Any], path: Path) -> Path:
     axes.set_xticks(list(SEVERITIES))
     axes.legend(fontsize=7, ncol=3)
     figure.tight_layout()
-    buffer = __import__("io").BytesIO()
+    buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
     plt.close(figure)
     return write_bytes_atomic(path, buffer.getvalue(), overwrite=False)

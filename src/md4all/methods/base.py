@@ -27,7 +27,6 @@ from md4all.data import keys
 from md4all.eval.metrics import DepthMetrics, flip_post_process
 from md4all.losses.self_supervised import SelfSupervisedLoss
 from md4all.models.normalization import InputNormalizer
-from md4all.speed import CHECKPOINT_KEY as SPEED_CHECKPOINT_KEY
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +38,10 @@ SchedulerFactory = Callable[..., torch.optim.lr_scheduler.LRScheduler]
 #: (AdaBins' test-time flip, A.8).
 PP_FUSIONS = ("ramp", "mean")
 STAGES = ("val", "test")
+
+
+#: The checkpoint key of a run's resolved ``run.channels_last`` / ``run.compile``.
+SPEED_CHECKPOINT_KEY = "md4all_speed"
 
 
 def channels_last_batch(batch: Any) -> Any:
